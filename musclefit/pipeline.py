@@ -35,7 +35,7 @@ from .diagnose import diagnose, summarise_diagnoses
 from .results import STATUS, Results, check_output, read_results, summarise, write_results  # noqa: F401
 from .kinematics import (GIRDLE_SOURCES, KIN_CHUNK, PLAUSIBLE, POSTURE_COLUMNS, frames_from_motion,  # noqa: F401
                          iter_kinematics, motion_kinematics)
-from .statics import EQ_NAMES, Assembled, Frames, assemble, make_layout
+from .statics import Assembled, Frames, assemble, make_layout
 
 
 # --------------------------------------------------------------------------- results
@@ -62,8 +62,20 @@ class FrameResult:
     passive_forces: np.ndarray | None = None  # (k,) N, each element's passive force (passive model)
 
 
-FORCE_ROWS = np.r_[0:3, 6:9, 12:15]
-MOMENT_ROWS = np.r_[3:6, 9:12, 15:18]
+def _rows(layout) -> tuple[np.ndarray, np.ndarray]:
+    """The force and the moment equations of a layout's topology."""
+    top = layout.topology
+    return np.array(top.force_rows), np.array(top.moment_rows)
+
+
+def reaction_blocks(layout) -> dict[str, tuple[str, ...]]:
+    """The results blocks of the reactions: ``reaction`` (joints: ball and constraint
+    kinds), ``st`` (contacts), ``conoid`` (ligaments), each the reaction names in order."""
+    out = {"reaction": (), "st": (), "conoid": ()}
+    for r in layout.reactions:
+        key = "reaction" if r.kind in ("ball", "constraint") else "st" if r.kind == "contact" else "conoid"
+        out[key] += (r.name,)
+    return out
 
 
 def residuals(asm: Assembled, i: int, x: np.ndarray, reserves: np.ndarray | None = None) -> tuple[float, float]:
@@ -72,7 +84,8 @@ def residuals(asm: Assembled, i: int, x: np.ndarray, reserves: np.ndarray | None
     r = asm.A[i] @ x - asm.b[i]
     if reserves is not None:
         r = r + reserves
-    return float(np.max(np.abs(r[FORCE_ROWS]))), float(np.max(np.abs(r[MOMENT_ROWS])))
+    fr, mr = _rows(asm.layout)
+    return float(np.max(np.abs(r[fr]))), float(np.max(np.abs(r[mr])))
 
 
 #: Frames assembled and solved together: about 150 kB a frame while they are (the geometry's
@@ -113,9 +126,14 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
     pcsa = model.pcsa * 1e-4
     lay = make_layout(model, conoid)
     k = lay.n_muscles
+    force_rows, moment_rows = _rows(lay)
     group_idx = _group_index(model)
     prev = None
     nan3 = np.full(3, np.nan)
+    unsolved = {r.name: np.full(len(r.unknowns), np.nan) for r in lay.reactions}
+    # a reaction switched off in this run (the conoid without --passive) is reported as NaN
+    off = {r.name: np.nan for r in lay.topology.reactions if r.name not in lay.blocks}
+    unsolved.update(off)
     chunk = CHUNK if chunk is None else int(chunk)
     for c0 in range(0, frames.n, chunk):
         sub = _slice_frames(frames, slice(c0, c0 + chunk))
@@ -131,8 +149,8 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
                 if s.reserves is not None:
                     Z[j] = s.reserves
         res = np.einsum("nmj,nj->nm", asm.A, X) - asm.b + Z
-        rf_all = np.abs(res[:, FORCE_ROWS]).max(axis=1)
-        rm_all = np.abs(res[:, MOMENT_ROWS]).max(axis=1)
+        rf_all = np.abs(res[:, force_rows]).max(axis=1)
+        rm_all = np.abs(res[:, moment_rows]).max(axis=1)
         ghf = X[:, lay.gh]
         ghg = np.einsum("nij,nj->ni", asm.glenoid_axes, ghf)
         cw = np.einsum("nij,nj->ni", asm.cone, ghf)
@@ -149,8 +167,8 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
                 prev = s
                 x = s.x
                 r = FrameResult(status=s.status, objective=s.objective, tensions=x[:k], activations=s.activations,
-                                reactions={"sc": x[lay.sc], "ac": x[lay.ac], "gh": x[lay.gh], "gh_glenoid": ghg[j],
-                                           "st": x[lay.st], "conoid": x[lay.conoid_idx] if lay.conoid else np.nan},
+                                reactions={**off, **{r.name: x[lay.blocks[r.name]] for r in lay.reactions},
+                                           "gh_glenoid": ghg[j]},
                                 gh_magnitude=float(ghm[j]), gh_stability=float(stab[j]),
                                 residual_force=float(rf_all[j]), residual_moment=float(rm_all[j]),
                                 backend=s.backend, note=note, build_time=s.build_time, solve_time=s.solve_time,
@@ -158,8 +176,7 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
                                 passive_forces=asm.passive[j] if passive else None)
             else:
                 r = FrameResult(status=s.status, objective=math.nan, tensions=None, activations=None,
-                                reactions={"sc": nan3, "ac": nan3, "gh": nan3, "gh_glenoid": nan3,
-                                           "st": np.full(2, np.nan), "conoid": np.nan},
+                                reactions={**unsolved, "gh_glenoid": nan3},
                                 gh_magnitude=math.nan, gh_stability=math.nan, residual_force=math.nan,
                                 residual_moment=math.nan, backend=s.backend, note=note, build_time=s.build_time,
                                 solve_time=s.solve_time, gap=s.gap, diagnosis=diag)
@@ -225,16 +242,21 @@ def result_schema(model, conoid: bool = False, reserves: bool = False, passive: 
     """The :class:`ResultSchema` of a run with these options."""
     lay = make_layout(model, conoid)
     k = lay.n_muscles
+    rb = reaction_blocks(lay)
+
+    def cols(block):
+        return tuple(c for name in rb[block] for c in lay.names[lay.blocks[name]])
+
     parts = [("objective", ("objective",)), ("posture", POSTURE_COLUMNS),
              ("force", lay.names[:k]), ("activation", tuple(f"activation.{e}" for e in model.element_names)),
-             ("reaction", lay.names[lay.sc.start:lay.gh.stop]),
+             ("reaction", cols("reaction")),
              ("gh.glenoid", ("gh.glenoid.x", "gh.glenoid.y", "gh.glenoid.z")), ("gh.magnitude", ("gh.magnitude",)),
-             ("gh.stability", ("gh.stability",)), ("st", lay.names[lay.st])]
-    if conoid:
-        parts.append(("conoid", (lay.names[lay.conoid_idx],)))
+             ("gh.stability", ("gh.stability",)), ("st", cols("st"))]
+    if rb["conoid"]:
+        parts.append(("conoid", cols("conoid")))
     parts.append(("residual", ("residual.force", "residual.moment")))
     if reserves:
-        parts.append(("reserve", tuple(f"reserve.{e}" for e in EQ_NAMES)))
+        parts.append(("reserve", tuple(f"reserve.{e}" for e in lay.eq_names)))
     if passive:  # the passive part of each group's force (sum over its elements), N
         parts.append(("passive", tuple(f"passive.{g}" for g in model.groups)))
     names: list[str] = []
@@ -267,6 +289,7 @@ class RowBuilder:
         self.kin = kin
         self.first = first_frame  # the recording's number of kin's first frame (rows are numbered so)
         self.schema = result_schema(model, conoid, reserves, passive)
+        self.blocks = reaction_blocks(make_layout(model, conoid))
         self.passive = passive
         self.groups = list(_group_index(model).values())
         self._pending: list = []
@@ -306,14 +329,14 @@ class RowBuilder:
             v[ok, B["force"]] = np.stack([rs[j].tensions for j in ok])
             v[ok, B["activation"]] = np.stack([rs[j].activations for j in ok])
         rx = [r.reactions for r in rs]
-        v[:, B["reaction"]] = np.array([np.concatenate([x["sc"], x["ac"], x["gh"]]) for x in rx], dtype=float
-                                       ).reshape(n, 9)
+        for block in ("reaction", "st", "conoid"):
+            names = self.blocks[block]
+            if names and block in B:
+                v[:, B[block]] = np.array([np.concatenate([x[r] for r in names]) for x in rx], dtype=float
+                                          ).reshape(n, sch.width(block))
         v[:, B["gh.glenoid"]] = np.array([x["gh_glenoid"] for x in rx], dtype=float).reshape(n, 3)
         v[:, B["gh.magnitude"]] = np.array([r.gh_magnitude for r in rs], dtype=float).reshape(n, 1)
         v[:, B["gh.stability"]] = np.array([r.gh_stability for r in rs], dtype=float).reshape(n, 1)
-        v[:, B["st"]] = np.array([x["st"] for x in rx], dtype=float).reshape(n, 2)
-        if "conoid" in B:
-            v[:, B["conoid"]] = np.array([x["conoid"] for x in rx], dtype=float).reshape(n, 1)
         v[:, B["residual"]] = np.array([(r.residual_force, r.residual_moment) for r in rs], dtype=float
                                        ).reshape(n, 2)
         if "reserve" in B:
@@ -582,11 +605,12 @@ def _check_arguments(model, motion, criterion, backend, mode, girdle, hand_load_
     """The front door's argument checks, before any work: types and names, with what to give."""
     import difflib
 
+    from .model.osim_shoulder import OsimShoulderModel
     from .model.shoulder import ShoulderModel
     from .motion import Motion
     from .optim.criteria import criteria
 
-    if not isinstance(model, ShoulderModel):
+    if not isinstance(model, (ShoulderModel, OsimShoulderModel)):
         raise ProblemError(f"model: expected a ShoulderModel from musclefit.load_model(), got {type(model).__name__}")
     if not isinstance(motion, Motion):
         raise ProblemError(f"motion: expected a Motion from musclefit.read_motion(), got {type(motion).__name__}")

@@ -46,50 +46,85 @@ import numpy as np
 
 from .errors import ProblemError
 from .model.hill import active_force_length, fibre_state, force_velocity, passive_force_length
-from .spatial import axis_angle, skew
+from .model.topology import Reaction, Topology, das4_topology
+from .spatial import axis_angle, skew  # noqa: F401  (skew: re-exported)
 
-N_EQ = 18
-EQ_NAMES = tuple(f"{b}.{k}.{a}" for b in ("clavicle", "scapula", "humerus") for k in ("force", "moment")
-                 for a in "xyz")
+_DAS4 = das4_topology()
+N_EQ = _DAS4.n_eq  # the equations of musclefit's own (DAS4-topology) model files; see Layout.eq_names
+EQ_NAMES = _DAS4.eq_names
 
 
 @dataclass(frozen=True)
 class Layout:
-    """Where each unknown sits in ``x``."""
+    """Where each unknown sits in ``x``: the muscle forces first, then each reaction block of
+    the model's :class:`~musclefit.model.topology.Topology` in its order (names in
+    :attr:`names`, slices in :attr:`blocks`)."""
 
     n_muscles: int
-    conoid: bool
+    conoid: bool  # the optional reactions (the conoid ligament) are in
     names: tuple[str, ...]
+    blocks: dict = field(default_factory=dict)  # reaction name -> slice of x
+    topology: Topology = _DAS4
 
     @property
     def n(self) -> int:
-        return self.n_muscles + 11 + (1 if self.conoid else 0)
+        return len(self.names)
+
+    @property
+    def eq_names(self) -> tuple[str, ...]:
+        return self.topology.eq_names
+
+    @property
+    def n_eq(self) -> int:
+        return self.topology.n_eq
+
+    @property
+    def reactions(self) -> tuple[Reaction, ...]:
+        return self.topology.active(self.conoid)
+
+    def block(self, name: str) -> slice:
+        try:
+            return self.blocks[name]
+        except KeyError:
+            raise KeyError(f"the model has no reaction {name!r} in this run (it has {', '.join(self.blocks)})") from None
 
     @property
     def sc(self) -> slice:
-        return slice(self.n_muscles, self.n_muscles + 3)
+        return self.block("sc")
 
     @property
     def ac(self) -> slice:
-        return slice(self.n_muscles + 3, self.n_muscles + 6)
+        return self.block("ac")
 
     @property
     def gh(self) -> slice:
-        return slice(self.n_muscles + 6, self.n_muscles + 9)
+        return self.block("gh")
 
     @property
     def st(self) -> slice:
-        return slice(self.n_muscles + 9, self.n_muscles + 11)
+        return self.block("st")
 
     @property
     def conoid_idx(self) -> int | None:
-        return self.n_muscles + 11 if self.conoid else None
+        return self.blocks["conoid"].start if "conoid" in self.blocks else None
+
+    def lower_bounds(self) -> np.ndarray:
+        """The lower bounds of the reaction unknowns (0 for contacts and ligaments)."""
+        out = np.full(self.n - self.n_muscles, -np.inf)
+        for r in self.reactions:
+            sl = self.blocks[r.name]
+            out[sl.start - self.n_muscles:sl.stop - self.n_muscles] = r.lower
+        return out
 
 
 def make_layout(model, conoid: bool = False) -> Layout:
-    names = tuple(f"force.{e}" for e in model.element_names) + tuple(
-        f"{j}.{a}" for j in ("sc", "ac", "gh") for a in "xyz") + ("st.ts", "st.ai") + (("conoid",) if conoid else ())
-    return Layout(model.n_elements, conoid, names)
+    top = getattr(model, "topology", None) or _DAS4
+    names = [f"force.{e}" for e in model.element_names]
+    blocks = {}
+    for r in top.active(conoid):
+        blocks[r.name] = slice(len(names), len(names) + len(r.unknowns))
+        names.extend(r.unknowns)
+    return Layout(model.n_elements, conoid, tuple(names), blocks, top)
 
 
 @dataclass(frozen=True)
@@ -117,6 +152,7 @@ class Frames:
     com_acc: np.ndarray | None = None
     length_rate: np.ndarray | None = None
     origin_velocity: np.ndarray | None = None
+    coordinates: np.ndarray | None = None  # (N, q) the inputs of a model built from an .osim file
 
     @property
     def n(self) -> int:
@@ -217,6 +253,8 @@ def _mapped_geometry(model, n: int):
 def evaluate_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
     """Evaluate the model's ``geometry`` function for all frames at once (CasADi map)."""
     n = frames.n
+    if frames.coordinates is not None and hasattr(model, "input_names"):
+        return _osim_geometry(model, frames)
     native = model.functions.get("geometry_native")
     if native is not None:
         return native(frames.R, frames.elbow, frames.pronation)
@@ -230,10 +268,37 @@ def evaluate_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
     k = model.n_elements
     # DM.full() hands over the numbers as one array (np.array(DM) goes element by element)
     L = out["L"].full().reshape(k, n).T
-    W = out["W"].full().reshape(N_EQ, n, k).transpose(1, 0, 2)
+    W = out["W"].full().reshape(out["W"].size1(), n, k).transpose(1, 0, 2)
     origins = out["origins"].full().reshape(3, n, 3).transpose(1, 2, 0)  # (N, joint, xyz)
     com = out["com"].full().reshape(3, n, 4).transpose(1, 2, 0)  # (N, body, xyz)
     return {"L": L, "W": W, "origins": origins, "com": com}
+
+
+def _osim_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
+    """The geometry of a model built from an .osim file (:mod:`musclefit.model.osim_shoulder`),
+    with the per-frame reaction data, glenoid axes and hand centre of mass it emits."""
+    from .model.osim_shoulder import osim_reaction_data
+
+    n = frames.n
+    f = model.functions["geometry"]
+    key = ("_map", n)
+    fm = model.functions.get(key)
+    if fm is None:
+        fm = f.map(n, "serial")
+        model.functions[key] = fm
+    res = fm(q=frames.coordinates.T)
+    k = model.n_elements
+    out = {}
+    for name in f.name_out():
+        M = res[name].full()
+        r, c = f.size_out(name)
+        out[name] = M.reshape(r, n, c).transpose(1, 0, 2)  # (N, rows, cols)
+    geo = {"L": out.pop("L")[:, :, 0].reshape(n, k), "W": out.pop("W"),
+           "origins": np.swapaxes(out.pop("origins"), 1, 2), "com": np.swapaxes(out.pop("com"), 1, 2),
+           "hand_com": out.pop("hand_com")[:, :, 0], "glenoid_axes": out.pop("glenoid_axes")}
+    flat = {key_: (v[:, :, 0] if key_.startswith("centre_") else v) for key_, v in out.items()}
+    geo["reactions"] = osim_reaction_data(model, flat, n)
+    return geo
 
 
 def body_points(model, frames: Frames) -> tuple[np.ndarray, np.ndarray]:
@@ -267,14 +332,14 @@ def body_loads(model, frames: Frames, geo: dict) -> np.ndarray:
     sp = model.spec
     n = frames.n
     g = frames.gravity
-    b = np.zeros((n, N_EQ))
+    b = np.zeros((n, 6 * len(MOVING_NAMES)))
     origins = geo["origins"]
     com = geo["com"]
     # lumped humerus: humerus + forearm/hand + hand load at the hand centre of mass
     m_h = sp.bones["humerus"].mass
     m_f = sum(sp.bones[x].mass for x in ("ulna", "radius", "hand"))
     # hand com position: approximate the load point by the lumped hand's com
-    hand_com = _hand_com(model, frames, geo)
+    hand_com = geo["hand_com"] if "hand_com" in geo else _hand_com(model, frames, geo)
     masses = [np.full(n, sp.bones["clavicle"].mass), np.full(n, sp.bones["scapula"].mass),
               m_h + m_f + frames.hand_load]
     c_h = (m_h * com[:, 2] + m_f * com[:, 3] + frames.hand_load[:, None] * hand_com) / masses[2][:, None]
@@ -338,6 +403,85 @@ def _humerus_group_inertia(model, frames, geo, c_h, hand_com):
     return I
 
 
+def reaction_data(model, frames: Frames, geo: dict, layout: Layout) -> dict:
+    """The per-frame geometry of the reactions of ``layout`` (thorax frame, (N, 3) arrays):
+    ``centres[name]`` the centre of every ball joint; ``contact[name]`` = (points (N, m, 3),
+    outward normals (N, m, 3)); ``ligament[name]`` = (origin on the parent, insertion on
+    the child); ``constraint[name]`` = (centre, wrench basis (N, 6, m): force, then moment
+    about the centre, of the parent on the child).
+
+    A model whose geometry function emits these (``geo["reactions"]``) is taken as it is;
+    for a musclefit model file (DAS4 topology) they follow from the joint centres of the
+    geometry function and the bone rotations.
+    """
+    if "reactions" in geo:
+        return geo["reactions"]
+    sp = model.spec
+    o = geo["origins"]  # SC, AC, GH
+    R = frames.R
+    index = {"clavicle": 0, "scapula": 1, "humerus": 2}
+    out = {"centres": {"sc": o[:, 0], "ac": o[:, 1], "gh": o[:, 2]}, "contact": {}, "ligament": {}, "constraint": {}}
+    for r in layout.reactions:
+        if r.kind == "contact":
+            c = index[r.child]
+            pts = np.stack([o[:, c] + np.einsum("nij,j->ni", R[:, c], sp.contact_points[u.split(".", 1)[1].upper()])
+                            for u in r.unknowns], axis=1)
+            out["contact"][r.name] = (pts, _contact_normals(model, pts))
+        elif r.kind == "ligament":
+            pa, ch = index[r.parent], index[r.child]
+            out["ligament"][r.name] = (o[:, pa] + np.einsum("nij,j->ni", R[:, pa], sp.conoid_origin),
+                                       o[:, ch] + np.einsum("nij,j->ni", R[:, ch], sp.conoid_insertion))
+    return out
+
+
+def reaction_matrix(layout: Layout, data: dict, n: int) -> np.ndarray:
+    """The columns of the equilibrium matrix of the reaction unknowns (N, n_eq, n_reactions):
+    each unknown at unit value is a wrench on its child segment and the opposite wrench on
+    its parent (none on the fixed thorax), with moments about each segment's reference
+    point (the centre of its ``reference`` joint)."""
+    top = layout.topology
+    k = layout.n_muscles
+    Ar = np.zeros((n, top.n_eq, layout.n - k))
+    refs = [data["centres"][s.reference] for s in top.segments]
+    eye = np.broadcast_to(np.eye(3), (n, 3, 3))
+
+    def put(cols, body, X, F, M=None, sign=1.0):
+        """Unit wrenches F (N, 3, m) (and moments M about X) on ``body``, in columns ``cols``."""
+        s = top.segment_index(body)
+        if s is None:
+            return
+        Ar[:, 6 * s:6 * s + 3, cols] = Ar[:, 6 * s:6 * s + 3, cols] + sign * F
+        mom = np.cross(X - refs[s][:, None, :] if X.ndim == 3 else (X - refs[s])[:, None, :],
+                       np.swapaxes(F, 1, 2), axis=-1)
+        mom = np.swapaxes(mom, 1, 2)
+        if M is not None:
+            mom = mom + M
+        Ar[:, 6 * s + 3:6 * s + 6, cols] = Ar[:, 6 * s + 3:6 * s + 6, cols] + sign * mom
+
+    for r in layout.reactions:
+        sl = layout.blocks[r.name]
+        cols = slice(sl.start - k, sl.stop - k)
+        if r.kind == "ball":
+            X = data["centres"][r.name]
+            put(cols, r.child, X, eye)
+            put(cols, r.parent, X, eye, sign=-1.0)
+        elif r.kind == "contact":
+            pts, nrm = data["contact"][r.name]
+            F = np.swapaxes(nrm, 1, 2)  # (N, 3, m)
+            put(cols, r.child, pts, F)
+            put(cols, r.parent, pts, F, sign=-1.0)
+        elif r.kind == "ligament":
+            po, pi = data["ligament"][r.name]
+            u = (pi - po) / np.linalg.norm(pi - po, axis=1, keepdims=True)
+            put(cols, r.parent, po, u[:, :, None])
+            put(cols, r.child, pi, u[:, :, None], sign=-1.0)
+        else:  # constraint: a wrench basis about the joint centre
+            X, basis = data["constraint"][r.name]
+            put(cols, r.child, X, basis[:, :3], basis[:, 3:])
+            put(cols, r.parent, X, basis[:, :3], basis[:, 3:], sign=-1.0)
+    return Ar
+
+
 def assemble(model, frames: Frames, conoid: bool = False, layout: Layout | None = None,
              passive: bool = False) -> Assembled:
     """Build the equilibrium matrices, bounds and GH cone of N frames at once.
@@ -355,38 +499,10 @@ def assemble(model, frames: Frames, conoid: bool = False, layout: Layout | None 
     geo = evaluate_geometry(model, frames)
     t1 = time.perf_counter()
     n, k = frames.n, model.n_elements
-    A = np.zeros((n, N_EQ, layout.n))
+    A = np.zeros((n, layout.n_eq, layout.n))
     A[:, :, :k] = geo["W"]
-    o = geo["origins"]  # SC, AC, GH
-    eye = np.broadcast_to(np.eye(3), (n, 3, 3))
-    # SC: thorax on clavicle, at SC (no moment about SC)
-    A[:, 0:3, layout.sc] = eye
-    # AC: clavicle on scapula at AC; the clavicle gets the opposite force at AC
-    A[:, 6:9, layout.ac] = eye
-    A[:, 0:3, layout.ac] = -eye
-    A[:, 3:6, layout.ac] = -skew(o[:, 1] - o[:, 0])
-    # GH: scapula on humerus at GH; the scapula gets the opposite at GH
-    A[:, 12:15, layout.gh] = eye
-    A[:, 6:9, layout.gh] = -eye
-    A[:, 9:12, layout.gh] = -skew(o[:, 2] - o[:, 1])
-    # scapulothoracic contact at TS and AI, along the ellipsoid's outward normal
-    Rs = frames.R[:, 1]
-    for j, key in enumerate(("TS", "AI")):
-        p = o[:, 1] + np.einsum("nij,j->ni", Rs, model.spec.contact_points[key])
-        nrm = _contact_normals(model, p)
-        col = layout.st.start + j
-        A[:, 6:9, col] = nrm
-        A[:, 9:12, col] = np.cross(p - o[:, 1], nrm)
-    if layout.conoid:
-        Rc = frames.R[:, 0]
-        po = o[:, 0] + np.einsum("nij,j->ni", Rc, model.spec.conoid_origin)
-        pi = o[:, 1] + np.einsum("nij,j->ni", Rs, model.spec.conoid_insertion)
-        u = (pi - po) / np.linalg.norm(pi - po, axis=1, keepdims=True)
-        c = layout.conoid_idx
-        A[:, 0:3, c] = u
-        A[:, 3:6, c] = np.cross(po - o[:, 0], u)
-        A[:, 6:9, c] = -u
-        A[:, 9:12, c] = -np.cross(pi - o[:, 1], u)
+    data = reaction_data(model, frames, geo, layout)
+    A[:, :, k:] = reaction_matrix(layout, data, n)
     b = body_loads(model, frames, geo)
 
     # Hill-type bounds (rigid tendon)
@@ -398,7 +514,7 @@ def assemble(model, frames: Frames, conoid: bool = False, layout: Layout | None 
         # dL/dt = -sum_b (F_b . v_b + M_b . omega_b), unit-tension wrench W of each element
         W = geo["W"]
         vdot = np.zeros_like(L)
-        for bb in range(3):
+        for bb in range(len(layout.topology.segments)):
             vdot -= np.einsum("ni,nik->nk", frames.origin_velocity[:, bb], W[:, 6 * bb:6 * bb + 3]) + \
                 np.einsum("ni,nik->nk", frames.omega[:, bb], W[:, 6 * bb + 3:6 * bb + 6])
     else:
@@ -419,15 +535,16 @@ def assemble(model, frames: Frames, conoid: bool = False, layout: Layout | None 
     ub = np.full((n, layout.n), np.inf)
     lb[:, :k] = passive
     ub[:, :k] = ub_m
-    lb[:, layout.st] = 0.0
-    if layout.conoid:
-        lb[:, layout.conoid_idx] = 0.0
+    lb[:, k:] = layout.lower_bounds()
     # glenoid frame and cone rows
     sp = model.spec
-    z = np.einsum("nij,j->ni", Rs, sp.glenoid_normal)
-    y = np.einsum("nij,j->ni", Rs, sp.glenoid_superior)
-    x = np.cross(y, z)
-    axes = np.stack([x, y, z], axis=1)
+    axes = geo.get("glenoid_axes")
+    if axes is None:  # a model file's glenoid is fixed in the scapula
+        Rs = frames.R[:, 1]
+        z = np.einsum("nij,j->ni", Rs, sp.glenoid_normal)
+        y = np.einsum("nij,j->ni", Rs, sp.glenoid_superior)
+        axes = np.stack([np.cross(y, z), y, z], axis=1)
+    x, y, z = axes[:, 0], axes[:, 1], axes[:, 2]
     cone = np.stack([z, y / math.tan(sp.theta_max), x / math.tan(sp.phi_max)], axis=1)
     t2 = time.perf_counter()
     return Assembled(layout, A, b, lb, ub, active, passive, cone, axes, L, lt, geo,
@@ -447,7 +564,7 @@ def problem_of(asm: Assembled, i: int, pcsa_m2: np.ndarray, gh_cone: bool = True
         cones = (C,)
     return Problem(A_eq=asm.A[i], b_eq=asm.b[i], lb=asm.lb[i], ub=asm.ub[i], muscle_idx=np.arange(k),
                    scale=asm.scale[i], passive=asm.passive[i], pcsa=pcsa_m2, weights=weights, names=lay.names,
-                   eq_names=EQ_NAMES, cones=cones)
+                   eq_names=lay.eq_names, cones=cones)
 
 
 def gh_report(asm: Assembled, i: int, x: np.ndarray) -> dict:

@@ -94,6 +94,11 @@ class ShoulderModel:
         return ("thorax",) + MOVING
 
     @property
+    def topology(self):
+        """The segments and reactions of the equilibrium (:mod:`musclefit.model.topology`)."""
+        return self.spec.topology
+
+    @property
     def coordinate_names(self) -> tuple[str, ...]:
         return tuple(c for j in ("SC", "AC", "GH") for c in self.spec.joints[j].coordinates)
 

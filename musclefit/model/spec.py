@@ -37,6 +37,7 @@ import numpy as np
 
 from ..errors import ModelFileError
 from ..tracked import Tracked, unasked
+from .topology import Topology, das4_topology
 
 FORMAT = "musclefit-model/1"
 BONES = ("thorax", "clavicle", "scapula", "humerus")
@@ -152,6 +153,7 @@ class ModelSpec:
     wraps: dict[str, WrapSpec]
     muscles: tuple[MuscleSpec, ...]
     extra: dict = field(default_factory=dict)
+    topology: Topology = field(default_factory=das4_topology)
 
     def muscle_names(self) -> tuple[str, ...]:
         return tuple(m.name for m in self.muscles)
@@ -568,6 +570,7 @@ def _load(V: "_V", path: str, d) -> ModelSpec:
         conoid_insertion=V.vec(co, "insertion_scapula_m", "[conoid]"),
         conoid_slack=V.num(co, "slack_length_m", "[conoid]", positive=True),
         reference_posture=refp, landmarks=lm, wraps=wraps, muscles=tuple(muscles),
+        topology=das4_topology(tuple(contact)),
         extra={"lst_clamped_to_zero": tuple(m.get("tendonless_elements", ())),
                **({"calibration": str(m["calibration"]),
                    "calibrated_elements": tuple(m.get("calibrated_elements", ()))} if "calibration" in m else {}),

@@ -338,13 +338,12 @@ class ProblemBatch:
     def from_assembled(cls, asm, pcsa=None, gh_cone: bool = True, weights=None) -> "ProblemBatch":
         """The frames of a :class:`musclefit.statics.Assembled` batch: frame ``j`` equals
         ``musclefit.statics.problem_of(asm, j, pcsa, gh_cone=gh_cone, weights=weights)``."""
-        from musclefit.statics import EQ_NAMES
         lay = asm.layout
         return cls(A=asm.A, b=asm.b, lb=asm.lb, ub=asm.ub, muscle_idx=np.arange(lay.n_muscles),
                    scale=asm.scale, passive=asm.passive, pcsa=pcsa, weights=weights,
                    cone=asm.cone if gh_cone else None,
                    cone_idx=np.arange(lay.gh.start, lay.gh.stop) if gh_cone else None,
-                   names=lay.names, eq_names=EQ_NAMES)
+                   names=lay.names, eq_names=lay.eq_names)
 
     # ------------------------------------------------------------------ sizes, frames
     def __len__(self) -> int:
