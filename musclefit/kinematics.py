@@ -270,6 +270,15 @@ def frames_from_motion(model, motion, mode: str = "static", girdle: str | None =
 def _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz, first_frame=0):
     if mode not in ("static", "dynamic"):
         raise ProblemError(f"mode {mode!r} is not 'static' or 'dynamic'")
+    if hasattr(model, "frames_from_motion"):  # a model read from an .osim file: its own coordinates
+        if mode != "static":
+            raise ProblemError(f"model {model.name}: dynamic mode is not available for a model read from an .osim "
+                               "file yet; solve it in static mode")
+        if girdle not in (None, "measured", "model coordinates"):
+            raise ProblemError(f"model {model.name}: the girdle comes from the motion's own coordinates; "
+                               f"--girdle {girdle} is for musclefit's model files")
+        frames = model.frames_from_motion(motion, hand_load_kg)
+        return frames, "model coordinates", None
     ik = None
     if motion.coordinates is not None and not motion.measured_bones:
         R = _rotations_from_coordinates(model, motion)
@@ -373,9 +382,18 @@ POSTURE_COLUMNS = ("humerus.plane", "humerus.elevation", "humerus.axial",
 
 
 def posture_values(model, R: np.ndarray) -> np.ndarray:
-    """(N, 11) the :data:`POSTURE_COLUMNS` of frames with bone rotations ``R`` (N, 3, 3, 3)."""
+    """(N, 11) the :data:`POSTURE_COLUMNS` of frames with bone rotations ``R`` (N, 3, 3, 3).
+
+    For a model read from an .osim file the bone frames are taken as the ISB frames (as
+    OpenSim's shoulder models define them) and the contact distances are NaN."""
     from .motion.euler import decompose
 
+    if hasattr(model, "input_names"):
+        Q = dict(zip(("clavicle", "scapula", "humerus"), np.moveaxis(np.asarray(R, float), 1, 0)))
+        h = decompose("YXY", Q["humerus"])
+        h[:, 1] = -h[:, 1]
+        return np.column_stack([h, decompose("YXZ", Q["clavicle"]), decompose("YXZ", Q["scapula"]),
+                                np.full((len(h), 2), np.nan)])
     Q = isb_from_model_rotations(model, R)
     h = decompose("YXY", Q["humerus"])
     h[:, 1] = -h[:, 1]  # elevation positive up
