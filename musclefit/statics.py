@@ -296,7 +296,7 @@ def _osim_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
     geo = {"L": out.pop("L")[:, :, 0].reshape(n, k), "W": out.pop("W"),
            "origins": np.swapaxes(out.pop("origins"), 1, 2), "com": np.swapaxes(out.pop("com"), 1, 2),
            "hand_com": out.pop("hand_com")[:, :, 0], "glenoid_axes": out.pop("glenoid_axes")}
-    flat = {key_: (v[:, :, 0] if key_.startswith("centre_") else v) for key_, v in out.items()}
+    flat = {key_: (v[:, :, 0] if key_.startswith(("centre_", "parent_")) else v) for key_, v in out.items()}
     geo["reactions"] = osim_reaction_data(model, flat, n)
     return geo
 
@@ -408,7 +408,8 @@ def reaction_data(model, frames: Frames, geo: dict, layout: Layout) -> dict:
     ``centres[name]`` the centre of every ball joint; ``contact[name]`` = (points (N, m, 3),
     outward normals (N, m, 3)); ``ligament[name]`` = (origin on the parent, insertion on
     the child); ``constraint[name]`` = (centre, wrench basis (N, 6, m): force, then moment
-    about the centre, of the parent on the child).
+    about the centre, of the parent on the child); optionally ``parent_points[name]``, where
+    a ball reaction acts on the parent when that is not the centre (a point constraint).
 
     A model whose geometry function emits these (``geo["reactions"]``) is taken as it is;
     for a musclefit model file (DAS4 topology) they follow from the joint centres of the
@@ -464,7 +465,9 @@ def reaction_matrix(layout: Layout, data: dict, n: int) -> np.ndarray:
         if r.kind == "ball":
             X = data["centres"][r.name]
             put(cols, r.child, X, eye)
-            put(cols, r.parent, X, eye, sign=-1.0)
+            # a point constraint acts on each bone at its own point (they differ by the
+            # constraint's residual in the recorded posture)
+            put(cols, r.parent, data.get("parent_points", {}).get(r.name, X), eye, sign=-1.0)
         elif r.kind == "contact":
             pts, nrm = data["contact"][r.name]
             F = np.swapaxes(nrm, 1, 2)  # (N, 3, m)

@@ -408,10 +408,14 @@ def load_osim_model(path, *, bodies: dict | None = None, glenoid: dict | None = 
         if pair != {"clavicle", "scapula"}:
             raise ModelFileError(f"{path}: point constraint {c.name!r} joins {d['body_1']!r} and {d['body_2']!r}; "
                                  "the statics express one between the clavicle and the scapula")
-        sb, loc = (d["body_2"], d["location_body_2"]) if inv.get(d["body_2"]) == "scapula" else (
-            d["body_1"], d["location_body_1"])
-        R, p = poses[sb]
-        ac_point = p + ca.mtimes(R, ca.DM(np.reshape(loc, (3, 1))))
+        first = inv.get(d["body_1"]) == "clavicle"
+        ends = {"clavicle": (d["body_1"], d["location_body_1"]) if first else (d["body_2"], d["location_body_2"]),
+                "scapula": (d["body_2"], d["location_body_2"]) if first else (d["body_1"], d["location_body_1"])}
+        pts = {}
+        for bone, (b, loc) in ends.items():
+            R, p = poses[b]
+            pts[bone] = p + ca.mtimes(R, ca.DM(np.reshape(loc, (3, 1))))
+        ac_point, ac_parent = pts["scapula"], pts["clavicle"]
     if ac_point is not None and roles["scapula"]["name"] == "ac":
         raise ModelFileError(f"{path}: the scapula has both a joint with the clavicle and a point constraint")
 
@@ -436,16 +440,21 @@ def load_osim_model(path, *, bodies: dict | None = None, glenoid: dict | None = 
         centres["ac"] = ac_point
     refs = [centres[s.reference] for s in segs]
 
-    # muscles
+    # muscles. The moving path points' locations take their own copy of the coordinates,
+    # qm, so that the work a tension does through a point's motion on its bone (a
+    # generalized force on the coordinates that move it, not a force at the point) can be
+    # told from the work it does through the bones' motion (the wrench of its segments).
     owner = {bm[b]: ("humerus" if b in CARRIED else b) for b in ROLES}
     seg_of = {"clavicle": 0, "scapula": 1, "humerus": 2}
+    qm = ca.SX.sym("qm", nq)
+    qm_full = ca.vertcat(qm, ca.DM(qd))
     muscles, Ls, cols = [], [], []
     for m in osim.muscles:
         for pp in m.points:
             if pp.body not in owner:
                 raise ModelFileError(f"{path}: muscle {m.name!r} has a path point on body {pp.body!r}, which is not a "
                                      f"bone of the shoulder ({', '.join(owner)})")
-        geom = kin.muscle_path(m, q_full, poses=poses, cylinder_method=cylinder_method, any_wrap_method=True)
+        geom = kin.muscle_path(m, qm_full, poses=poses, cylinder_method=cylinder_method, any_wrap_method=True)
         Ls.append(geom.length)
         F = [ca.SX.zeros(3) for _ in range(3)]
         M = [ca.SX.zeros(3) for _ in range(3)]
@@ -467,8 +476,31 @@ def load_osim_model(path, *, bodies: dict | None = None, glenoid: dict | None = 
                                   tendon_slack_length=m.tendon_slack_length, pennation_angle=m.pennation_angle,
                                   pcsa_cm2=pcsa, mass_kg=RHO * pcsa * m.optimal_fiber_length * 100 / 1000,
                                   arm_muscle=False))
-    L = ca.vertcat(*Ls)
+    L_raw = ca.vertcat(*Ls)
     W = ca.horzcat(*cols)
+    # moving points: tau (k x coordinates) = -dL/dqm, carried as a wrench pair at each
+    # joint that does this work on its coordinates: w = J (J^T J)^-1 tau
+    tau = -ca.jacobian(L_raw, qm)
+    idx = {c: i for i, c in enumerate(inputs)}
+    for bone, r in roles.items():
+        ci = [idx[c] for c in r["coords"]]
+        t = tau[:, ci]
+        if t.nnz():
+            J = r["J"]
+            w = ca.mtimes(J, ca.solve(ca.mtimes(J.T, J), t.T))  # 6 x k
+            X = r["centre"]
+            extra = []
+            for s in range(3):
+                e = ca.SX.zeros(6, w.shape[1])
+                for body, sgn in ((bone, 1.0), (r["parent"], -1.0)):
+                    if seg_of.get(body) == s:
+                        Fm = w[:3, :]
+                        Mm = w[3:, :] + ca.horzcat(*[ca.cross(X - refs[s], Fm[:, j]) for j in range(w.shape[1])])
+                        e = e + sgn * ca.vertcat(Fm, Mm)
+                extra.append(e)
+            W = W + ca.vertcat(*extra)
+    L = ca.substitute(L_raw, qm, q)
+    W = ca.substitute(W, qm, q)
 
     # masses: the bones' centres of mass, the forearm and hand lumped, the hand's
     def com(b):
@@ -495,6 +527,7 @@ def load_osim_model(path, *, bodies: dict | None = None, glenoid: dict | None = 
             outs[f"J_{r['name']}"] = r["J"]
     if ac_point is not None:
         outs["centre_ac"] = ac_point
+        outs["parent_ac"] = ac_parent
     Rb = [poses[bm[b]][0] for b in ("clavicle", "scapula", "humerus")]
     f_geo = ca.Function("geometry", [q], list(outs.values()), ["q"], list(outs))
     f_or = ca.Function("orientations", [q], Rb, ["q"], ["R_clavicle", "R_scapula", "R_humerus"])
@@ -534,10 +567,12 @@ class _OsimFunctions(dict):
 
 def osim_reaction_data(model: OsimShoulderModel, out: dict, n: int) -> dict:
     """:func:`musclefit.statics.reaction_data` of an OpenSim model from its geometry outputs."""
-    data = {"centres": {}, "contact": {}, "ligament": {}, "constraint": {}}
+    data = {"centres": {}, "contact": {}, "ligament": {}, "constraint": {}, "parent_points": {}}
     for key, v in out.items():
         if key.startswith("centre_"):
             data["centres"][key[7:]] = v
+        elif key.startswith("parent_"):
+            data["parent_points"][key[7:]] = v
     for bone, r in model.roles.items():
         if r["kind"] == "constraint":
             name = r["name"]
