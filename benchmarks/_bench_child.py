@@ -47,7 +47,7 @@ def cmd_build(a) -> dict:
     model = musclefit.load_model(elements=a.elements, compiled=compiled)
     t2 = time.perf_counter()
     return dict(import_s=t1 - t0, load_model_s=t2 - t1, build_time_s=model.build_time,
-                n_elements=model.n_elements, compiled_geometry=model.functions.get("geometry_fast") is not None,
+                n_elements=model.n_elements, compiled_geometry=model.evaluator.compiled,
                 cache_key=getattr(model, "cache_key", None), maxrss_mb=maxrss_mb())
 
 

@@ -58,7 +58,7 @@ def log(msg: str) -> None:
 
 def compiled_in_fresh_process() -> bool:
     """Whether a fresh process (as a worker is) loads the default model with the compiled geometry."""
-    code = "import musclefit; m = musclefit.load_model(); print(m.functions.get('geometry_fast') is not None)"
+    code = "import musclefit; m = musclefit.load_model(); print(m.evaluator.compiled)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=dict(os.environ), timeout=300)
     return r.stdout.strip().endswith("True")
 
@@ -86,7 +86,7 @@ def serial(files: list[Path], out: Path, compiled: bool) -> dict:
     wall = time.perf_counter() - t0
     return dict(kind="serial", workers=1, trials=len(files), frames=frames, wall_s=wall, sum_solve_s=sum(solve),
                 sum_solve_cpu_s=sum(cpu), frames_per_s=frames / wall, load_average=os.getloadavg()[0],
-                compiled_geometry=model.functions.get("geometry_fast") is not None)
+                compiled_geometry=model.evaluator.compiled)
 
 
 def batch(folder: Path, out: Path, workers: int) -> dict:
@@ -241,12 +241,12 @@ def main(argv=None) -> int:
     try:
         model = musclefit.load_model()  # the cache the workers load from
         result["model"] = dict(name=model.name, n_elements=model.n_elements)
-        g = run_geometry("as cached" if model.functions.get("geometry_fast") is not None else "interpreted",
+        g = run_geometry("as cached" if model.evaluator.compiled else "interpreted",
                          files, MOTIONS, tmp, counts, compiled=False,
                          repeats=a.repeats)
         result["geometries"].append(g)
         result["frames"] = g["serial"]["frames"]
-        if not a.no_compile and model.functions.get("geometry_fast") is None:
+        if not a.no_compile and not model.evaluator.compiled:
             cache = tmp / "cache"
             old = os.environ.get("MUSCLEFIT_CACHE")
             os.environ["MUSCLEFIT_CACHE"] = str(cache)  # the workers inherit it

@@ -260,7 +260,7 @@ def bench_per_frame(cfg: Config, model) -> tuple[dict, dict]:
     for trial, (nseg, slen) in cfg.trials.items():
         motion = musclefit.read_motion(TRIALS[trial]["csv"])[0:cfg.trial_frames]
         bt, frames, asm = batch_times(model, motion, cfg.batch_repeats)
-        if model.functions.get("geometry_fast") is not None:
+        if model.evaluator.compiled:
             # the same stages with the interpreted CasADi geometry, for comparison
             bt["interpreted"] = batch_times(musclefit.load_model(compiled=False), motion, cfg.batch_repeats)[0]
         n = frames.n
@@ -706,7 +706,7 @@ def main(argv=None) -> int:
             # compiled geometry from the benchmark's own cache: the fastest the code offers
             os.environ["MUSCLEFIT_CACHE"] = str(bench_cache)
         model = musclefit.load_model()
-        if cfg.compile_geometry and model.functions.get("geometry_fast") is None:
+        if cfg.compile_geometry and not model.evaluator.compiled:
             # the model's cache key changed after the build section compiled (someone changed the
             # model file or the geometry code meanwhile): compile again for this key
             log("compiled geometry not found for the current cache key: compiling again")
@@ -715,7 +715,7 @@ def main(argv=None) -> int:
             result["recompiled_geometry_s"] = time.perf_counter() - t0
         result["default_backend"] = default_backends()
         result["model"] = dict(name=model.name, n_elements=model.n_elements, file=str(Path(model.spec.path).name),
-                               compiled_geometry=model.functions.get("geometry_fast") is not None,
+                               compiled_geometry=model.evaluator.compiled,
                                cache=os.environ.get("MUSCLEFIT_CACHE", "the user's default cache"))
         t0 = time.perf_counter()
         result["per_frame"], kept = bench_per_frame(cfg, model)

@@ -378,14 +378,9 @@ def _exp(d: np.ndarray) -> np.ndarray:
 def _chain(model, landmarks: Mapping | None = None) -> _Chain:
     if landmarks:
         return _Chain(model, landmarks)
-    key = ("_ik_chain",)
-    ch = model.functions.get(key)
-    if ch is None:
-        ch = _Chain(model)
-        # kept with the model's functions, as statics keeps its maps (dict.__setitem__:
-        # ModelFunctions builds only its own keys)
-        dict.__setitem__(model.functions, key, ch)
-    return ch
+    from .model.evaluator import evaluator_of
+
+    return evaluator_of(model).cached(("ik_chain",), lambda: _Chain(model))
 
 
 def model_landmarks(model, q) -> dict[str, np.ndarray]:

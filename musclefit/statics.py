@@ -235,19 +235,21 @@ def _contact_normals(model, p):
 
 def _mapped_geometry(model, n: int):
     """The geometry function mapped over n frames (compiled when available); building a map
-    costs about 0.1 ms per frame, so maps are kept per model and size."""
-    f = model.functions.get("geometry_fast") or model.functions["geometry"]
-    key = ("_map", n, id(f))
-    fm = model.functions.get(key)
-    if fm is None:
+    costs about 0.1 ms per frame, so the model's evaluator keeps them per size."""
+    from .model.evaluator import evaluator_of
+
+    ev = evaluator_of(model)
+    f = ev.fast or model.functions["geometry"]
+
+    def build():
         # without the drawing points, which are as many numbers as W and unused here
         ins = [ca.MX.sym(f.name_in(i), f.sparsity_in(i)) for i in range(f.n_in())]
         outs = f(*ins)
         g = ca.Function("geometry_solve", ins, list(outs[:4]), [f.name_in(i) for i in range(f.n_in())],
                         ["L", "W", "origins", "com"])
-        fm = g.map(n, "serial")
-        dict.__setitem__(model.functions, key, fm)
-    return fm
+        return g.map(n, "serial")
+
+    return ev.cached(("geometry", n, id(f)), build)
 
 
 def evaluate_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
@@ -255,7 +257,9 @@ def evaluate_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
     n = frames.n
     if frames.coordinates is not None and hasattr(model, "input_names"):
         return _osim_geometry(model, frames)
-    native = model.functions.get("geometry_native")
+    from .model.evaluator import evaluator_of
+
+    native = evaluator_of(model).native
     if native is not None:
         return native(frames.R, frames.elbow, frames.pronation)
     fm = _mapped_geometry(model, n)
@@ -279,13 +283,11 @@ def _osim_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
     with the per-frame reaction data, glenoid axes and hand centre of mass it emits."""
     from .model.osim_shoulder import osim_reaction_data
 
+    from .model.evaluator import evaluator_of
+
     n = frames.n
     f = model.functions["geometry"]
-    key = ("_map", n)
-    fm = model.functions.get(key)
-    if fm is None:
-        fm = f.map(n, "serial")
-        model.functions[key] = fm
+    fm = evaluator_of(model).cached(("geometry", n), lambda: f.map(n, "serial"))
     res = fm(q=frames.coordinates.T)
     k = model.n_elements
     out = {}

@@ -41,7 +41,7 @@ import json, sys
 import musclefit.model as mm
 compiled = {"none": None, "true": True, "false": False}[sys.argv[2]]
 m = mm.load_model(sys.argv[1], compiled=compiled)
-print(json.dumps({"L": m.muscle_lengths().tolist(), "native": "geometry_native" in m.functions}))
+print(json.dumps({"L": m.muscle_lengths().tolist(), "native": m.evaluator.compiled}))
 """
 
 
@@ -522,7 +522,7 @@ def test_a_damaged_library_is_never_handed_to_the_loader(tmp_path, own_cache, mo
             mc.CacheFolder.manifest(lib).unlink()
         caplog.clear()
         again = load(a)
-        assert "geometry_native" not in again.functions
+        assert not again.evaluator.compiled
         (line,) = said(caplog)
         assert line.startswith(f"musclefit: compiled geometry library {lib.name} was damaged (")
         assert "using the interpreted geometry" in line
@@ -543,7 +543,7 @@ def test_a_vouched_library_that_does_not_load_is_removed(tmp_path, own_cache, ca
         lib = _store_library(own_cache, key, data)
         caplog.clear()
         m = load(a)
-        assert "geometry_native" not in m.functions
+        assert not m.evaluator.compiled
         (line,) = said(caplog)
         assert "cannot be loaded" in line and not lib.exists()
 

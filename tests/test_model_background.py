@@ -11,7 +11,7 @@ import time
 import pytest
 
 LOAD = ("import time, musclefit; t = time.perf_counter(); m = musclefit.load_model(); "
-        "print('native' if 'geometry_native' in m.functions else 'interpreted', time.perf_counter() - t)")
+        "print('native' if m.evaluator.compiled else 'interpreted', time.perf_counter() - t)")
 
 
 def _load(cache, on=True):

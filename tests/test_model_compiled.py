@@ -19,9 +19,9 @@ def test_compiled_geometry_matches_the_interpreted_one(tmp_path, monkeypatch):
     monkeypatch.setenv("MUSCLEFIT_CACHE", str(tmp_path))
     monkeypatch.setattr(mm, "_MEMO", {})
     plain = mm.load_model("das4_shoulder", compiled=False)
-    assert "geometry_native" not in plain.functions
+    assert not plain.evaluator.compiled
     fast = mm.load_model("das4_shoulder", compiled=True)
-    assert "geometry_native" in fast.functions and list(tmp_path.glob("*-geometry*.so"))
+    assert fast.evaluator.compiled and list(tmp_path.glob("*-geometry*.so"))
     mo = read_motion(REPO / "datasets" / "motion" / "seth2019" / "FLX01.csv")[::15]
     fr, _ = kinematics.frames_from_motion(plain, mo)
     a = statics.evaluate_geometry(plain, fr)
@@ -31,7 +31,7 @@ def test_compiled_geometry_matches_the_interpreted_one(tmp_path, monkeypatch):
     # a later load finds the library in the cache without compiling
     mm._MEMO.clear()
     again = mm.load_model("das4_shoulder")
-    assert "geometry_native" in again.functions
+    assert again.evaluator.compiled
     ra = pipeline.solve_frames(plain, fr)
     rb = pipeline.solve_frames(again, fr)
     assert [r.status for r in ra] == [r.status for r in rb]

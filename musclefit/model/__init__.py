@@ -27,6 +27,11 @@ def model_search_path() -> list[Path]:
     return [PACKAGE_DATA, DATASETS]
 
 
+#: OpenSim models shipped with musclefit, read from their .osim files (:mod:`.osim_shoulder`)
+OSIM_MODELS = {"seth2019": Path(__file__).resolve().parents[2] / "datasets" / "sources" / "seth2019" / "models"
+               / "seth2019_TSM_subject_noWeight.osim"}
+
+
 def available_models() -> dict[str, Path]:
     """Model names shipped with musclefit and where their files are."""
     out = {}
@@ -34,6 +39,9 @@ def available_models() -> dict[str, Path]:
         if d.is_dir():
             for p in sorted(d.glob("*.toml")):
                 out.setdefault(p.stem, p)
+    for k, p in OSIM_MODELS.items():
+        if p.is_file():
+            out.setdefault(k, p)
     return out
 
 
@@ -41,7 +49,7 @@ def resolve_model(name_or_path: str | os.PathLike | None) -> Path:
     if name_or_path is None:
         name_or_path = DEFAULT_MODEL
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix in (".toml", ".osim") or p.exists():
         if not p.exists():
             raise ModelFileError(f"{p}: no such model file")
         if p.is_dir():
@@ -106,6 +114,8 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, elements: str =
     path = resolve_model(name_or_path)
     if cylinder_method not in ("exact", "opensim"):
         raise ModelFileError(f"cylinder_method {cylinder_method!r} is not 'exact' or 'opensim'")
+    if path.suffix.lower() == ".osim":
+        return _osim_model(path, elements, specific_tension, cylinder_method)
     key = spec_hash(str(path), elements, cylinder_method)
     memo_key = (key, specific_tension, compiled)
     if memo_key in _MEMO:
@@ -147,10 +157,12 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, elements: str =
                                   build=bool(compiled),
                                   background=(compiled is None and cache and cylinder_method == "exact"
                                               and specific_tension is None, elements))
-        if fast is not None:
-            funcs["geometry_fast"], funcs["geometry_native"] = fast
     model = ShoulderModel(spec=spec, muscles=muscles, functions=funcs, build_time=time.perf_counter() - t0,
                           cache_key=key)
+    if compiled is not False and fast is not None:
+        from .evaluator import attach_compiled
+
+        attach_compiled(model, *fast)
     _MEMO[memo_key] = model
     return model
 
@@ -158,6 +170,25 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, elements: str =
 # Measured on the DAS4 geometry (2.5 MB of C): -O2 evaluates 18 % faster than -O1 (0.084
 # against 0.103 ms a frame) for 1.4 times the compile time (45 against 33 s of CPU).
 COMPILE_OPT = "-O2"
+
+
+def _osim_model(path: Path, elements: str, specific_tension, cylinder_method: str):
+    """An OpenSim model read from its file (:func:`musclefit.model.osim_shoulder.load_osim_model`),
+    kept per file content in the process (built in seconds: no disk cache)."""
+    import hashlib
+
+    from .osim_shoulder import load_osim_model
+
+    if elements != "all":
+        raise ModelFileError(f"{path}: element set {elements!r}: a model read from an .osim file has all its muscles "
+                             "(the element sets are musclefit model files')")
+    if specific_tension is not None:
+        raise ModelFileError(f"{path}: specific_tension sets F0 of barrientos2005 model files; an .osim model keeps "
+                             "its own F0")
+    key = ("osim", hashlib.sha256(path.read_bytes()).hexdigest(), cylinder_method)
+    if key not in _MEMO:
+        _MEMO[key] = load_osim_model(path, cylinder_method=cylinder_method)
+    return _MEMO[key]
 
 
 def _last_line(e: BaseException) -> str:

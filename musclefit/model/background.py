@@ -101,7 +101,7 @@ def _main(argv: list[str]) -> int:
     lib_lock = None
     try:
         m = load_model(model_path, elements=elements, compiled=True)
-        ok = "geometry_native" in m.functions
+        ok = m.evaluator.compiled
     except Exception as e:  # noqa: BLE001  reported in the log; the foreground runs never see it
         print(f"background compile of {model_path} failed: {e}", file=sys.stderr)
         ok = False

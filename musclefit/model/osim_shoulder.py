@@ -167,13 +167,19 @@ class OsimShoulderModel:
 
     def moment_arms(self, q, elbow=None, pronation=None) -> np.ndarray:
         """``-dL/dq`` (n_elements x shoulder coordinates), as OpenSim's ``computeMomentArm``."""
-        f = self.functions.get("moment_arms")
-        if f is None:
+        def build():
             x = ca.SX.sym("q", len(self.input_names))
             L = self.functions["geometry"](q=x)["L"]
-            f = ca.Function("moment_arms", [x], [-ca.jacobian(L, x)[:, :len(self._coords)]], ["q"], ["moment_arms"])
-            self.functions["moment_arms"] = f
+            return ca.Function("moment_arms", [x], [-ca.jacobian(L, x)[:, :len(self._coords)]], ["q"], ["moment_arms"])
+
+        f = self.evaluator.cached(("moment_arms",), build)
         return np.array(f(self._full_q(q, elbow, pronation)))
+
+    @property
+    def evaluator(self):
+        from .evaluator import evaluator_of
+
+        return evaluator_of(self)
 
     def frames_from_motion(self, motion, hand_load_kg=None):
         """:class:`musclefit.statics.Frames` of a motion of this model's coordinates."""

@@ -94,6 +94,14 @@ class ShoulderModel:
         return ("thorax",) + MOVING
 
     @property
+    def evaluator(self):
+        """What evaluating this model keeps (maps per size, the compiled geometry):
+        :class:`musclefit.model.evaluator.Evaluator`."""
+        from .evaluator import evaluator_of
+
+        return evaluator_of(self)
+
+    @property
     def topology(self):
         """The segments and reactions of the equilibrium (:mod:`musclefit.model.topology`)."""
         return self.spec.topology
