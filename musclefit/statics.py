@@ -226,13 +226,6 @@ class Assembled:
     timings: dict = field(default_factory=dict)
 
 
-def _contact_normals(model, p):
-    c = model.spec.ellipsoid_centre
-    r = model.spec.ellipsoid_radii
-    g = (p - c) / r ** 2
-    return g / np.linalg.norm(g, axis=-1, keepdims=True)
-
-
 def _mapped_geometry(model, n: int):
     """The geometry function mapped over n frames (compiled when available); building a map
     costs about 0.1 ms per frame, so the model's evaluator keeps them per size."""
@@ -303,26 +296,42 @@ def _osim_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
     return geo
 
 
+def frame_data(model, frames: Frames) -> dict[str, np.ndarray]:
+    """The model's per-frame quantities for N frames: its ``frame_data`` function
+    (:func:`musclefit.model.shoulder.build_frame_data`) mapped over the frames, each output
+    an (N, rows, cols) array."""
+    from .model.evaluator import evaluator_of
+
+    n = frames.n
+    f = model.functions["frame_data"]
+    fm = evaluator_of(model).cached(("frame_data", n), lambda: f.map(n, "serial"))
+    R = frames.R
+    out = fm(R_clavicle=R[:, 0].transpose(1, 0, 2).reshape(3, 3 * n),
+             R_scapula=R[:, 1].transpose(1, 0, 2).reshape(3, 3 * n),
+             R_humerus=R[:, 2].transpose(1, 0, 2).reshape(3, 3 * n),
+             elbow=frames.elbow[None, :], pronation=frames.pronation[None, :])
+    res = {}
+    for name in f.name_out():
+        r, c = f.size_out(name)
+        res[name] = out[name].full().reshape(r, n, c).transpose(1, 0, 2)
+    return res
+
+
+def _frame(model, frames: Frames, geo: dict | None) -> dict:
+    """``geo``'s frame data (computed once per batch), else the frames' own."""
+    if geo is not None and "frame" in geo:
+        return geo["frame"]
+    fd = frame_data(model, frames)
+    if geo is not None:
+        geo["frame"] = fd
+    return fd
+
+
 def body_points(model, frames: Frames) -> tuple[np.ndarray, np.ndarray]:
     """Joint centres (N, 3, 3: SC, AC, GH) and centres of mass (N, 4, 3: clavicle, scapula,
-    humerus, forearm+hand) in numpy, without the geometry function (as it computes them)."""
-    sp = model.spec
-    R = frames.R
-    sc = np.broadcast_to(sp.joints["SC"].location, (frames.n, 3))
-    ac = sc + np.einsum("nij,j->ni", R[:, 0], sp.joints["AC"].location)
-    gh = ac + np.einsum("nij,j->ni", R[:, 1], sp.joints["GH"].location)
-    origins = np.stack([sc, ac, gh], axis=1)
-    com = [origins[:, b] + np.einsum("nij,j->ni", R[:, b], sp.bones[name].com)
-           for b, name in enumerate(MOVING_NAMES)]
-    fa = sp.forearm
-    Ru, Rr = _forearm_rotations(model, frames)
-    o_u = gh + np.einsum("nij,j->ni", R[:, 2], fa.elbow_location)
-    o_r = o_u + np.einsum("nij,j->ni", Ru, fa.pronation_location)
-    parts = [("ulna", Ru, o_u), ("radius", Rr, o_r), ("hand", Rr, o_r)]
-    mf = sum(sp.bones[p].mass for p, _, _ in parts)
-    cf = sum(sp.bones[p].mass * (o + np.einsum("nij,j->ni", Rb, sp.bones[p].com)) for p, Rb, o in parts) / mf
-    com.append(cf)
-    return origins, np.stack(com, axis=1)
+    humerus, forearm+hand), from the model's ``frame_data``, without the geometry function."""
+    fd = frame_data(model, frames)
+    return np.swapaxes(fd["centres"], 1, 2), np.swapaxes(fd["com"], 1, 2)
 
 
 def _inertia_world(R, I_body):
@@ -353,7 +362,8 @@ def body_loads(model, frames: Frames, geo: dict) -> np.ndarray:
         if frames.dynamic:
             R = frames.R[:, k]
             if k < 2:
-                I = _inertia_world(R, model.spec.bones[MOVING_NAMES[k]].inertia)
+                I = (_frame(model, frames, geo)[f"I_{MOVING_NAMES[k]}"] if "reactions" not in geo
+                     else _inertia_world(R, model.spec.bones[MOVING_NAMES[k]].inertia))
             else:
                 I = _humerus_group_inertia(model, frames, geo, c_h, hand_com)
             w = frames.omega[:, k]
@@ -367,42 +377,30 @@ def body_loads(model, frames: Frames, geo: dict) -> np.ndarray:
 MOVING_NAMES = ("clavicle", "scapula", "humerus")
 
 
-def _forearm_rotations(model, frames: Frames):
-    fa = model.spec.forearm
-    Ru = frames.R[:, 2] @ axis_angle(fa.elbow_axis, frames.elbow)
-    Rr = Ru @ axis_angle(fa.pronation_axis, frames.pronation)
-    return Ru, Rr
-
-
 def _hand_com(model, frames: Frames, geo: dict) -> np.ndarray:
-    fa = model.spec.forearm
-    Ru, Rr = _forearm_rotations(model, frames)
-    o_gh = geo["origins"][:, 2]
-    o_u = o_gh + np.einsum("nij,j->ni", frames.R[:, 2], fa.elbow_location)
-    o_r = o_u + np.einsum("nij,j->ni", Ru, fa.pronation_location)
-    return o_r + np.einsum("nij,j->ni", Rr, model.spec.bones["hand"].com)
+    """(N, 3) the hand's centre of mass, where the hand load acts."""
+    if "hand_com" in geo:
+        return geo["hand_com"]
+    return _frame(model, frames, geo)["hand_com"][:, :, 0]
 
 
 def _humerus_group_inertia(model, frames, geo, c_h, hand_com):
+    """(N, 3, 3) inertia of humerus, forearm, hand and hand load about their centre of mass
+    ``c_h``: the model's ``I_arm`` (about the arm's own centre of mass) moved by the
+    parallel-axis rule, plus the load as a point mass at ``hand_com``."""
     sp = model.spec
-    fa = sp.forearm
-    Ru, Rr = _forearm_rotations(model, frames)
-    o_gh = geo["origins"][:, 2]
-    Rh = frames.R[:, 2]
-    o_u = o_gh + np.einsum("nij,j->ni", Rh, fa.elbow_location)
-    o_r = o_u + np.einsum("nij,j->ni", Ru, fa.pronation_location)
-    parts = [("humerus", Rh, o_gh), ("ulna", Ru, o_u), ("radius", Rr, o_r), ("hand", Rr, o_r)]
-    I = np.zeros((frames.n, 3, 3))
+    fd = _frame(model, frames, geo)
+    arm = ("humerus", "ulna", "radius", "hand")
+    m0 = sum(sp.bones[b].mass for b in arm)
+    com = np.swapaxes(fd["com"], 1, 2)
+    m_f = sum(sp.bones[b].mass for b in arm[1:])
+    c0 = (sp.bones["humerus"].mass * com[:, 2] + m_f * com[:, 3]) / m0
     eye = np.eye(3)
-    for name, R, o in parts:
-        bone = sp.bones[name]
-        c = o + np.einsum("nij,j->ni", R, bone.com)
-        d = c - c_h
-        I += _inertia_world(R, bone.inertia) + bone.mass * (np.einsum("ni,ni->n", d, d)[:, None, None] * eye
-                                                            - np.einsum("ni,nj->nij", d, d))
-    d = hand_com - c_h
-    I += frames.hand_load[:, None, None] * (np.einsum("ni,ni->n", d, d)[:, None, None] * eye - np.einsum("ni,nj->nij", d, d))
-    return I
+
+    def shift(m, d):
+        return m[..., None, None] * (np.einsum("ni,ni->n", d, d)[:, None, None] * eye - np.einsum("ni,nj->nij", d, d))
+
+    return fd["I_arm"] + shift(np.full(frames.n, m0), c0 - c_h) + shift(frames.hand_load, hand_com - c_h)
 
 
 def reaction_data(model, frames: Frames, geo: dict, layout: Layout) -> dict:
@@ -419,21 +417,17 @@ def reaction_data(model, frames: Frames, geo: dict, layout: Layout) -> dict:
     """
     if "reactions" in geo:
         return geo["reactions"]
-    sp = model.spec
+    fd = _frame(model, frames, geo)
     o = geo["origins"]  # SC, AC, GH
-    R = frames.R
-    index = {"clavicle": 0, "scapula": 1, "humerus": 2}
     out = {"centres": {"sc": o[:, 0], "ac": o[:, 1], "gh": o[:, 2]}, "contact": {}, "ligament": {}, "constraint": {}}
+    order = [k.lower() for k in model.spec.contact_points]
     for r in layout.reactions:
         if r.kind == "contact":
-            c = index[r.child]
-            pts = np.stack([o[:, c] + np.einsum("nij,j->ni", R[:, c], sp.contact_points[u.split(".", 1)[1].upper()])
-                            for u in r.unknowns], axis=1)
-            out["contact"][r.name] = (pts, _contact_normals(model, pts))
+            j = [order.index(u.split(".", 1)[1]) for u in r.unknowns]
+            out["contact"][r.name] = (np.swapaxes(fd["contact_points"][:, :, j], 1, 2),
+                                      np.swapaxes(fd["contact_normals"][:, :, j], 1, 2))
         elif r.kind == "ligament":
-            pa, ch = index[r.parent], index[r.child]
-            out["ligament"][r.name] = (o[:, pa] + np.einsum("nij,j->ni", R[:, pa], sp.conoid_origin),
-                                       o[:, ch] + np.einsum("nij,j->ni", R[:, ch], sp.conoid_insertion))
+            out["ligament"][r.name] = (fd["conoid"][:, :, 0], fd["conoid"][:, :, 1])
     return out
 
 
@@ -543,12 +537,7 @@ def assemble(model, frames: Frames, conoid: bool = False, layout: Layout | None 
     lb[:, k:] = layout.lower_bounds()
     # glenoid frame and cone rows
     sp = model.spec
-    axes = geo.get("glenoid_axes")
-    if axes is None:  # a model file's glenoid is fixed in the scapula
-        Rs = frames.R[:, 1]
-        z = np.einsum("nij,j->ni", Rs, sp.glenoid_normal)
-        y = np.einsum("nij,j->ni", Rs, sp.glenoid_superior)
-        axes = np.stack([np.cross(y, z), y, z], axis=1)
+    axes = geo["glenoid_axes"] if "glenoid_axes" in geo else _frame(model, frames, geo)["glenoid_axes"]
     x, y, z = axes[:, 0], axes[:, 1], axes[:, 2]
     cone = np.stack([z, y / math.tan(sp.theta_max), x / math.tan(sp.phi_max)], axis=1)
     t2 = time.perf_counter()

@@ -157,6 +157,7 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, elements: str =
                                   build=bool(compiled),
                                   background=(compiled is None and cache and cylinder_method == "exact"
                                               and specific_tension is None, elements))
+    funcs.spec = spec
     model = ShoulderModel(spec=spec, muscles=muscles, functions=funcs, build_time=time.perf_counter() - t0,
                           cache_key=key)
     if compiled is not False and fast is not None:

@@ -70,6 +70,10 @@ class ShoulderModel:
     build_time: float = 0.0
     cache_key: str = ""
 
+    def __post_init__(self):
+        if isinstance(self.functions, ModelFunctions) and self.functions.spec is None:
+            self.functions.spec = self.spec
+
     def __repr__(self) -> str:
         sp = self.spec
         return (f"<ShoulderModel {sp.name!r}: {self.n_elements} muscle elements in {len(self.groups)} groups, "
@@ -348,11 +352,78 @@ def build_functions(spec: ModelSpec, muscles: tuple[MuscleSpec, ...], cylinder_m
     return ModelFunctions({"orientations": f_or, "geometry": f_geo})
 
 
+FRAME_DATA = ("centres", "com", "hand_com", "contact_points", "contact_normals", "conoid", "glenoid_axes",
+              "I_clavicle", "I_scapula", "I_arm")
+
+
+def build_frame_data(spec: ModelSpec) -> ca.Function:
+    """``frame_data(R_clavicle, R_scapula, R_humerus, elbow, pronation)``: every per-frame
+    quantity of the statics besides the muscles' (thorax frame):
+
+    ``centres`` (3 x 3: SC, AC, GH), ``com`` (3 x 4: clavicle, scapula, humerus, forearm and
+    hand lumped), ``hand_com`` (where the hand load acts), ``contact_points`` and
+    ``contact_normals`` (3 x m: the scapulothoracic contact points and the thorax ellipsoid's
+    outward normal there), ``conoid`` (3 x 2: origin on the clavicle, insertion on the
+    scapula), ``glenoid_axes`` (3 x 3, rows x, y, z of the glenoid frame), ``I_clavicle``,
+    ``I_scapula`` (about their centres of mass) and ``I_arm`` (humerus, forearm and hand
+    about their common centre of mass, without the hand load).
+    """
+    Rc = ca.SX.sym("R_clavicle", 3, 3)
+    Rs = ca.SX.sym("R_scapula", 3, 3)
+    Rh = ca.SX.sym("R_humerus", 3, 3)
+    el = ca.SX.sym("elbow")
+    pr = ca.SX.sym("pronation")
+    P = _poses(spec, Rc, Rs, Rh, el, pr)
+
+    def at(bone, local):
+        return P.o[bone] + P.R[bone] @ ca.DM(local)
+
+    centres = ca.horzcat(P.o["clavicle"], P.o["scapula"], P.o["humerus"])
+    com = {b: at(b, spec.bones[b].com) for b in ALL_MOVING}
+    mf = sum(spec.bones[b].mass for b in ("ulna", "radius", "hand"))
+    cf = sum(spec.bones[b].mass * com[b] for b in ("ulna", "radius", "hand")) / mf
+    pts = [at("scapula", p) for p in spec.contact_points.values()]
+    c, r = ca.DM(spec.ellipsoid_centre), ca.DM(spec.ellipsoid_radii)
+    nrm = []
+    for p in pts:
+        g = (p - c) / r ** 2
+        nrm.append(g / ca.norm_2(g))
+    z = Rs @ ca.DM(spec.glenoid_normal)
+    y = Rs @ ca.DM(spec.glenoid_superior)
+    axes = ca.horzcat(_cross(y, z), y, z).T
+
+    def inertia(b):
+        return P.R[b] @ ca.DM(spec.bones[b].inertia) @ P.R[b].T
+
+    arm = ("humerus", "ulna", "radius", "hand")
+    m0 = sum(spec.bones[b].mass for b in arm)
+    c0 = sum(spec.bones[b].mass * com[b] for b in arm) / m0
+    I_arm = ca.SX.zeros(3, 3)
+    for b in arm:
+        d = com[b] - c0
+        I_arm = I_arm + inertia(b) + spec.bones[b].mass * (ca.dot(d, d) * ca.DM.eye(3) - d @ d.T)
+    outs = [centres, ca.horzcat(com["clavicle"], com["scapula"], com["humerus"], cf), com["hand"],
+            ca.horzcat(*pts) if pts else ca.SX(3, 0), ca.horzcat(*nrm) if nrm else ca.SX(3, 0),
+            ca.horzcat(at("clavicle", spec.conoid_origin), at("scapula", spec.conoid_insertion)), axes,
+            inertia("clavicle"), inertia("scapula"), I_arm]
+    return ca.Function("frame_data", [Rc, Rs, Rh, el, pr], outs,
+                       ["R_clavicle", "R_scapula", "R_humerus", "elbow", "pronation"], list(FRAME_DATA))
+
+
+ALL_MOVING = ("clavicle", "scapula", "humerus", "ulna", "radius", "hand")
+
+
 class ModelFunctions(dict):
     """The model's named CasADi functions; ``lengths`` and ``moment_arms`` (a Jacobian,
-    larger than ``geometry`` itself) are built from ``geometry`` on first use."""
+    larger than ``geometry`` itself) are built from ``geometry`` on first use, and
+    ``frame_data`` (:func:`build_frame_data`, small) from the model's specification."""
+
+    spec: ModelSpec | None = None
 
     def __missing__(self, key):
+        if key == "frame_data" and self.spec is not None:
+            self["frame_data"] = build_frame_data(self.spec)
+            return self["frame_data"]
         if key not in ("lengths", "moment_arms"):
             raise KeyError(key)
         q = ca.SX.sym("q", 9)
