@@ -178,17 +178,19 @@ def scapula_on_ellipsoid(model, clav: np.ndarray, scap: np.ndarray, source: str 
 
 def contact_distances(model, R: np.ndarray) -> np.ndarray:
     """(N, 2) distances [m] of the TS and AI contact points from the thorax ellipsoid,
-    positive outside, to first order: F(p) / |grad F(p)| with F = sum(((p-c)/r)^2) - 1."""
+    positive outside, to first order: F(p) / |grad F(p)| with F = sum(((p-c)/r)^2) - 1.
+    The points are the model's (its ``frame_data``)."""
+    from .statics import Frames, frame_data
+
     sp = model.spec
-    o_ac = sp.joints["SC"].location + np.einsum("nij,j->ni", R[:, 0], sp.joints["AC"].location)
-    out = []
-    for p in sp.contact_points.values():
-        x = o_ac + np.einsum("nij,j->ni", R[:, 1], p)
-        u = (x - sp.ellipsoid_centre) / sp.ellipsoid_radii
-        F = np.sum(u * u, axis=1) - 1.0
-        grad = 2.0 * u / sp.ellipsoid_radii
-        out.append(F / np.linalg.norm(grad, axis=1))
-    return np.stack(out, axis=1)
+    n = len(R)
+    z = np.zeros(n)
+    fd = frame_data(model, Frames(R=np.asarray(R, float), elbow=z, pronation=z, hand_load=z, gravity=np.zeros((n, 3))))
+    x = np.swapaxes(fd["contact_points"], 1, 2)  # (N, m, 3)
+    u = (x - sp.ellipsoid_centre) / sp.ellipsoid_radii
+    F = np.sum(u * u, axis=2) - 1.0
+    grad = 2.0 * u / sp.ellipsoid_radii
+    return F / np.linalg.norm(grad, axis=2)
 
 
 # --------------------------------------------------------------------------- frames
