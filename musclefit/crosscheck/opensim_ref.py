@@ -570,6 +570,7 @@ def static_optimization(
     jr_frame: str = "parent",
     name: str | None = None,
     log_level: str = "info",
+    speeds: str | os.PathLike | None = None,
 ) -> dict:
     r"""Run OpenSim's StaticOptimization (and a JointReaction pass) on an IK file.
 
@@ -598,6 +599,17 @@ def static_optimization(
     reports the reaction load of ``joint_reaction`` acting on its ``jr_on`` body
     ("child" = humerus for GlenoHumeral), expressed in frame ``jr_frame`` ("parent" =
     the joint's parent body, the scapula; "child"; "ground"; or a component path).
+
+    ``speeds``: a file of generalized speeds :math:`u` (the AnalyzeTool's
+    ``speeds_file``: columns named by the speed state variables, e.g.
+    ``/jointset/GlenoHumeral/plane_elv/speed``, at exactly the times of the IK file) used
+    instead of the AnalyzeTool's own :math:`u = d q / dt` (the derivative of a quintic
+    GCV spline of the coordinates). The target accelerations are then the spline
+    derivatives of these speeds. Needed where a mobilizer's speeds are not the time
+    derivatives of its coordinates (the Seth model's ScapulothoracicJoint) and to pose a
+    quasi-static problem (speeds all zero, so :math:`u = 0` and :math:`\dot u = 0`). It
+    requires ``lowpass_hz <= 0``: OpenSim pads, resamples and filters only the
+    coordinates, after which the speeds no longer line up with them.
 
     The frame window is either ``frames`` rows starting at row ``first_frame`` of the IK
     file or the time interval ``[t0, t1]``. Writes into ``out_dir``: the model actually
@@ -632,6 +644,16 @@ def static_optimization(
                 f"[{times[0]}, {times[-1]}] of '{ik_path}'."
             )
     name = name or ik_path.stem
+    if speeds is not None:
+        speeds = Path(speeds).resolve()
+        if not speeds.is_file():
+            raise MotionDataError(f"speeds file '{speeds}' does not exist.")
+        if lowpass_hz > 0:
+            raise ProblemError(
+                "static-opt: --speeds needs --lowpass 0 (OpenSim pads, resamples and "
+                "filters the coordinates only, so a speeds file would no longer match "
+                "their times); filter the coordinates before writing both files."
+            )
     out_dir.mkdir(parents=True, exist_ok=True)
 
     osim = _import_opensim(log_level)
@@ -666,6 +688,8 @@ def static_optimization(
         tool.setName(tool_name)
         tool.setModelFilename(str(run_model))
         tool.setCoordinatesFileName(str(ik_path))
+        if speeds is not None:
+            tool.setSpeedsFileName(str(speeds))
         tool.setLowpassCutoffFrequency(lowpass_hz if lowpass_hz > 0 else -1.0)
         tool.setInitialTime(t0)
         tool.setFinalTime(t1)
@@ -723,6 +747,7 @@ def static_optimization(
         "model_run": str(run_model),
         "ik": str(ik_path),
         "ik_in_degrees": header.get("inDegrees", "no").lower() == "yes",
+        "speeds_file": None if speeds is None else str(speeds),
         "out_dir": str(out_dir),
         "t0": t0,
         "t1": t1,
@@ -848,7 +873,7 @@ def cmd_static_opt(args) -> dict:
             joint_reaction=(None if args.joint_reaction.lower() == "none"
                             else args.joint_reaction),
             jr_on=args.jr_on, jr_frame=args.jr_frame, name=args.name,
-            log_level=args.log_level,
+            log_level=args.log_level, speeds=args.speeds,
         )
 
 
@@ -904,6 +929,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="constraints to disable (e.g. AC in the Seth model)")
     s.add_argument("--lowpass", type=float, default=6.0,
                    help="low-pass cut-off of the coordinates in Hz (<= 0: none)")
+    s.add_argument("--speeds", default=None,
+                   help="generalized speeds file (AnalyzeTool speeds_file) used instead "
+                        "of the splined dq/dt; needs --lowpass 0")
     s.add_argument("--activation-exponent", type=float, default=2.0)
     s.add_argument("--no-muscle-physiology", action="store_true")
     s.add_argument("--convergence", type=float, default=1e-4)
