@@ -137,8 +137,13 @@ def test_round_trip_any_rotation(q):
             assert a.shape == (len(r), 3)
             assert np.all((a[:, 1] >= lo - 1e-15) & (a[:, 1] <= hi + 1e-15)), (seq, branch)
             assert np.all(np.abs(a[:, [0, 2]]) <= np.pi), (seq, branch)
-            tol = 1e-13 if middle == "atan2" else 1e-7  # arcsin/arccos lose digits next to the lock
-            assert np.max(np.abs(compose(seq, a) - r)) < tol, (seq, branch, middle)
+            # arcsin/arccos lose digits next to the lock; atan2 keeps the middle angle, but the
+            # outer ones come from matrix entries of the size of the lock distance d (cos of the
+            # middle angle for Tait-Bryan sequences, its sine for proper Euler ones), whose
+            # rounding (2.2e-16 absolute) turns them by up to eps / d
+            d = np.abs(np.sin(a[:, 1]) if seq[0] == seq[2] else np.cos(a[:, 1]))
+            tol = np.maximum(1e-13, 2.2e-16 / np.maximum(d, 1e-300)) if middle == "atan2" else 1e-7
+            assert np.all(np.abs(compose(seq, a) - r).max(axis=(1, 2)) < tol), (seq, branch, middle)
 
 
 @HSET
