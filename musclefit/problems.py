@@ -64,6 +64,7 @@ RUNNERS: dict[str, str] = {
     "seth2019_trials": "musclefit.studies.seth2019:run",
     "invivo_gh_force": "musclefit.studies.invivo_gh:run",
     "girdle_bonepin": "musclefit.studies.girdle_bonepin:run",
+    "seth2019_peers": "musclefit.studies.peers:run",
 }
 
 #: absolute tolerance of a check whose rtol is 0 (flags, counts, exact constants)

@@ -24,7 +24,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 PROBLEMS = ROOT / "problems"
 FILES = sorted(p.name for p in PROBLEMS.glob("*.toml"))
 # full-model solves over many frames: more than a few seconds each
-SLOW = {"seth2019_abduction.toml", "seth2019_flexion.toml", "invivo_gh_force.toml"}
+SLOW = {"seth2019_abduction.toml", "seth2019_flexion.toml", "invivo_gh_force.toml", "seth2019_peers.toml"}
 
 _cache: dict[str, dict] = {}
 
