@@ -121,10 +121,9 @@ class OsimShoulderModel:
 
     @property
     def groups(self) -> dict[str, tuple[str, ...]]:
-        out: dict[str, list[str]] = {}
-        for m in self.muscles:
-            out.setdefault(m.group, []).append(m.name)
-        return {k: tuple(v) for k, v in out.items()}
+        from .shoulder import muscle_groups
+
+        return muscle_groups(self.muscles)
 
     @property
     def coordinate_names(self) -> tuple[str, ...]:

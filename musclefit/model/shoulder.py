@@ -49,6 +49,14 @@ OWNER = {"thorax": "thorax", "clavicle": "clavicle", "scapula": "scapula", "hume
          "ulna": "humerus", "radius": "humerus", "hand": "humerus"}
 
 
+def muscle_groups(muscles) -> dict[str, tuple[str, ...]]:
+    """Group name -> its elements' names, in the order of ``muscles``."""
+    out: dict[str, list[str]] = {}
+    for m in muscles:
+        out.setdefault(m.group, []).append(m.name)
+    return {k: tuple(v) for k, v in out.items()}
+
+
 @dataclass(frozen=True)
 class BonePoses:
     """Symbolic poses of every bone (rotation to thorax, origin in thorax)."""
@@ -116,10 +124,7 @@ class ShoulderModel:
 
     @property
     def groups(self) -> dict[str, tuple[str, ...]]:
-        out: dict[str, list[str]] = {}
-        for m in self.muscles:
-            out.setdefault(m.group, []).append(m.name)
-        return {k: tuple(v) for k, v in out.items()}
+        return muscle_groups(self.muscles)
 
     def parameters(self):
         """Muscle parameters as a pandas DataFrame (one row per element, SI units)."""
