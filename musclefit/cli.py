@@ -403,6 +403,9 @@ def build_parser() -> argparse.ArgumentParser:
     be.epilog = "Further options go to benchmarks/run.py (--out DIR, --name NAME, --no-opensim, ...)."
     be.set_defaults(func=_cmd_bench)
 
+    from .ik_osim import add_parser as _add_ik_osim
+
+    _add_ik_osim(sub)
     from .report import add_parsers as _report_parsers
 
     _report_parsers(sub)
