@@ -913,27 +913,29 @@ def _check_spread(spread: float, source: str, units_said: str | None, scale: flo
         f"median {spread:.3g} m apart, where a shoulder's lie {tl:g} to {th:g} m apart; {hint}")
 
 
-def _weights(weights, names: list[str], n: int, source: str) -> dict[str, np.ndarray]:
+def _weights(weights, names: list[str], n: int, source: str, what: str = "landmark",
+             unknown_why: str = "that IK does not fit here; the fitted landmarks are") -> dict[str, np.ndarray]:
+    """Per-frame weights (name -> (n,)) from a mapping name -> number or n numbers; 1 where not
+    given. Also used by :mod:`musclefit.ik_osim` for markers."""
     out = {k: np.ones(n) for k in names}
     if weights is None:
         return out
     if not isinstance(weights, Mapping):
-        raise ProblemError(f"{source}: weights must be a mapping landmark name -> weight (a number, or one per frame)")
+        raise ProblemError(f"{source}: weights must be a mapping {what} name -> weight (a number, or one per frame)")
     unknown = [k for k in weights if k not in names]
     if unknown:
-        raise ProblemError(
-            f"{source}: weights name landmark(s) {', '.join(map(repr, unknown))} that IK does not fit here; the "
-            f"fitted landmarks are {', '.join(names)}")
+        raise ProblemError(f"{source}: weights name {what}(s) {', '.join(map(repr, unknown))} {unknown_why} "
+                           f"{', '.join(names)}")
     for k, v in weights.items():
         a = np.asarray(v, float)
         if a.ndim == 0:
             a = np.full(n, float(a))
         if a.shape != (n,):
-            raise ProblemError(f"{source}: the weight of landmark {k!r} has shape {a.shape}; give a number or {n} "
+            raise ProblemError(f"{source}: the weight of {what} {k!r} has shape {a.shape}; give a number or {n} "
                                "values (one per frame)")
         if not np.all(np.isfinite(a)) or np.any(a < 0):
             i = int(np.argmax(~np.isfinite(a) | (a < 0)))
-            raise ProblemError(f"{source}: the weight of landmark {k!r} in frame {i} is {a[i]}; weights are finite "
+            raise ProblemError(f"{source}: the weight of {what} {k!r} in frame {i} is {a[i]}; weights are finite "
                                "and >= 0")
         out[k] = a.copy()
     return out

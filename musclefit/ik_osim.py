@@ -1324,22 +1324,12 @@ def _weights(weights, names: tuple, n: int, source: str, setup: OsimIKSetup | No
         W[:] = [[setup.marker_weights.get(k, 0.0) for k in names]]
     if weights is None:
         return W
-    if not isinstance(weights, Mapping):
-        raise ProblemError(f"{source}: weights must be a mapping marker name -> weight (a number, or one per frame)")
-    unknown = [k for k in weights if k not in names]
-    if unknown:
-        raise ProblemError(f"{source}: weights name marker(s) {', '.join(map(repr, unknown))} that the model and the "
-                           f"file do not share; the shared markers are {', '.join(names)}")
-    for k, v in weights.items():
-        a = np.asarray(v, float)
-        if a.ndim == 0:
-            a = np.full(n, float(a))
-        if a.shape != (n,):
-            raise ProblemError(f"{source}: the weight of marker {k!r} has shape {a.shape}; give a number or {n} "
-                               "values (one per frame)")
-        if not np.all(np.isfinite(a)) or np.any(a < 0):
-            raise ProblemError(f"{source}: the weights of marker {k!r} must be finite and >= 0")
-        W[:, names.index(k)] = a
+    from .ik import _weights as _given_weights
+
+    given = _given_weights(weights, list(names), n, source, what="marker",
+                           unknown_why="that the model and the file do not share; the shared markers are")
+    for k in weights:
+        W[:, names.index(k)] = given[k]
     return W
 
 
