@@ -725,8 +725,42 @@ def _solve(ch: _Chain, meas: np.ndarray, w: np.ndarray, Rj_start: np.ndarray, Rj
 
 
 # --------------------------------------------------------------------------- results
+class FlaggedFrames:
+    """What an IK result says of its flagged frames (this module's and :mod:`musclefit.ik_osim`'s):
+    needs ``source``, ``n_frames``, ``rows`` (file lines or None), ``flagged`` and ``note``."""
+
+    _check_verb = "cannot fit"
+    _check_advice = ("; check those frames for swapped, mislabelled or missing markers, give the worst marker a "
+                     "lower weight, or raise threshold_m if a larger RMS is expected for this subject")
+
+    def where(self, i: int) -> str:
+        """'line L (frame i)' of a file, 'frame i' of in-memory landmarks (0-based i)."""
+        if self.rows is not None:
+            return f"line {int(self.rows[i])} (frame {i})"
+        return f"frame {i}"
+
+    def _flagged_line(self) -> list[str]:
+        """The summary's line on the flagged frames (none when there are none)."""
+        nf = int(self.flagged.sum())
+        if not nf:
+            return []
+        first = np.flatnonzero(self.flagged)[:3]
+        return [f"{nf} frame(s) flagged: " + "; ".join(f"{self.where(i)}: {self.note[i]}" for i in first)
+                + (" ..." if nf > 3 else "")]
+
+    def check(self):
+        """Raise :class:`MotionDataError` naming the flagged frames; return self if none."""
+        bad = np.flatnonzero(self.flagged)
+        if bad.size == 0:
+            return self
+        shown = "; ".join(f"{self.where(i)}: {self.note[i]}" for i in bad[:5])
+        more = f" (and {bad.size - 5} more)" if bad.size > 5 else ""
+        raise MotionDataError(f"{self.source}: inverse kinematics {self._check_verb} {bad.size} of {self.n_frames} "
+                              f"frames: {shown}{more}{self._check_advice}")
+
+
 @dataclass(frozen=True, eq=False)
-class IKResult:
+class IKResult(FlaggedFrames):
     """Inverse kinematics of a motion: coordinates, rotations, residuals, contact gaps.
 
     Attributes
@@ -813,12 +847,6 @@ class IKResult:
     def n_frames(self) -> int:
         return self.coordinates.shape[0]
 
-    def where(self, i: int) -> str:
-        """'line L (frame i)' of a file, 'frame i' of in-memory landmarks (0-based i)."""
-        if self.rows is not None:
-            return f"line {int(self.rows[i])} (frame {i})"
-        return f"frame {i}"
-
     def table(self):
         """One row per frame: time, the coordinates (rad), ``ik.rms``, ``ik.max`` (m),
         ``ik.max_marker``, ``ik.flagged``, ``ik.status``, ``ik.jump_deg``, ``ik.iterations``,
@@ -846,24 +874,7 @@ class IKResult:
                  f"marker error {np.nanmax(self.max_error) * 1e3:.1f} mm",
                  f"contact gaps after the fit: max |gap| {np.abs(self.contact_gaps).max():.1e} m; iterations: "
                  f"median {int(np.median(self.iterations))}, max {int(self.iterations.max())}"]
-        nf = int(self.flagged.sum())
-        if nf:
-            first = np.flatnonzero(self.flagged)[:3]
-            lines.append(f"{nf} frame(s) flagged: " + "; ".join(f"{self.where(i)}: {self.note[i]}" for i in first)
-                         + (" ..." if nf > 3 else ""))
-        return "\n".join(lines)
-
-    def check(self) -> "IKResult":
-        """Raise :class:`MotionDataError` naming the flagged frames; return self if none."""
-        bad = np.flatnonzero(self.flagged)
-        if bad.size == 0:
-            return self
-        shown = "; ".join(f"{self.where(i)}: {self.note[i]}" for i in bad[:5])
-        more = f" (and {bad.size - 5} more)" if bad.size > 5 else ""
-        raise MotionDataError(
-            f"{self.source}: inverse kinematics cannot fit {bad.size} of {self.n_frames} frames: {shown}{more}; "
-            "check those frames for swapped, mislabelled or missing markers, give the worst marker a lower "
-            "weight, or raise threshold_m if a larger RMS is expected for this subject")
+        return "\n".join(lines + self._flagged_line())
 
 
 # --------------------------------------------------------------------------- input checks

@@ -104,6 +104,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ModelFileError, MotionDataError, ProblemError
+from .ik import FlaggedFrames, _weights as _given_weights
 
 __all__ = [
     "FAST_ITERATIONS",
@@ -1115,7 +1116,7 @@ def _check_units(P: np.ndarray, model_pts: np.ndarray, units: str, src: str) -> 
 
 # --------------------------------------------------------------------------- result
 @dataclass
-class OsimIKResult:
+class OsimIKResult(FlaggedFrames):
     """Inverse kinematics of a marker file on an OpenSim model.
 
     Attributes
@@ -1165,6 +1166,9 @@ class OsimIKResult:
         ``solve_s`` (the IK alone), ``setup_s`` (functions, compile or cache), ``build_s``
         (CasADi functions of the model), ``total_s``.
     """
+
+    _check_verb = "flagged"
+    _check_advice = ""
 
     q: np.ndarray
     coordinate_names: tuple
@@ -1228,11 +1232,6 @@ class OsimIKResult:
         s = self.timing.get("solve_s", 0.0)
         return self.n_frames / s if s > 0 else float("inf")
 
-    def where(self, i: int) -> str:
-        if self.rows is not None:
-            return f"line {int(self.rows[i])} (frame {i})"
-        return f"frame {i}"
-
     def coordinate(self, name: str) -> np.ndarray:
         return self.q[:, self.coordinate_names.index(name)]
 
@@ -1264,22 +1263,7 @@ class OsimIKResult:
                  (f"constraint gap max {np.nanmax(self.constraint_error):.1e} m; iterations median "
                   f"{int(np.median(self.iterations))}, max {int(self.iterations.max())}; "
                   f"{self.frames_per_second:.0f} frames/s ({'compiled' if self.compiled else 'interpreted'})")]
-        nf = int(self.flagged.sum())
-        if nf:
-            first = np.flatnonzero(self.flagged)[:3]
-            lines.append(f"{nf} frame(s) flagged: " + "; ".join(f"{self.where(i)}: {self.note[i]}" for i in first)
-                         + (" ..." if nf > 3 else ""))
-        return "\n".join(lines)
-
-    def check(self) -> OsimIKResult:
-        """Raise :class:`MotionDataError` naming the flagged frames; return self if none."""
-        bad = np.flatnonzero(self.flagged)
-        if bad.size == 0:
-            return self
-        shown = "; ".join(f"{self.where(i)}: {self.note[i]}" for i in bad[:5])
-        more = f" (and {bad.size - 5} more)" if bad.size > 5 else ""
-        raise MotionDataError(f"{self.source}: inverse kinematics flagged {bad.size} of {self.n_frames} frames: "
-                              f"{shown}{more}")
+        return "\n".join(lines + self._flagged_line())
 
     def write_mot(self, path: str | os.PathLike, in_degrees: bool = True) -> Path:
         """Write the coordinates as an OpenSim .mot (rotations in degrees, as OpenSim's IK)."""
@@ -1324,8 +1308,6 @@ def _weights(weights, names: tuple, n: int, source: str, setup: OsimIKSetup | No
         W[:] = [[setup.marker_weights.get(k, 0.0) for k in names]]
     if weights is None:
         return W
-    from .ik import _weights as _given_weights
-
     given = _given_weights(weights, list(names), n, source, what="marker",
                            unknown_why="that the model and the file do not share; the shared markers are")
     for k in weights:
