@@ -197,13 +197,16 @@ class OsimShoulderModel:
                                   f"{bad[0][0]}; fill the gap or cut the frame")
         # gravity in the thorax frame, from the thorax coordinates of the file (held at
         # their defaults where the file has none)
-        fo = self.functions["thorax"].map(n)
-        T = np.column_stack([np.asarray(have.get(c, np.full(n, self.kinematics.model.coordinates()[c].default)), float)
-                             for c in self.thorax_coordinates]) if self.thorax_coordinates else np.zeros((n, 0))
-        Rt = fo(T.T).full().reshape(3, n, 3).transpose(1, 0, 2) if self.thorax_coordinates else np.broadcast_to(
-            np.eye(3), (n, 3, 3))
+        ev = self.evaluator
+        if self.thorax_coordinates:
+            fo = ev.cached(("thorax", n), lambda: self.functions["thorax"].map(n))
+            T = np.column_stack([np.asarray(have.get(c, np.full(n, self.kinematics.model.coordinates()[c].default)),
+                                            float) for c in self.thorax_coordinates])
+            Rt = fo(T.T).full().reshape(3, n, 3).transpose(1, 0, 2)
+        else:
+            Rt = np.broadcast_to(np.eye(3), (n, 3, 3))
         g = np.einsum("nji,j->ni", Rt, np.asarray(self.kinematics.model.gravity, float))
-        R = self.functions["orientations"].map(n)(Q.T)
+        R = ev.cached(("orientations", n), lambda: self.functions["orientations"].map(n))(Q.T)
         R = np.stack([np.asarray(r.full()).reshape(3, n, 3).transpose(1, 0, 2) for r in R], axis=1)
         load = motion.hand_load_kg if hand_load_kg is None else np.full(n, float(hand_load_kg))
         load = np.zeros(n) if load is None else np.asarray(load, float)
@@ -383,8 +386,7 @@ def load_osim_model(path, *, bodies: dict | None = None, glenoid: dict | None = 
             raise ModelFileError(f"{path}: joint {joint_of[bm[bone]].name!r} of the {bone} has {len(cs)} free "
                                  "coordinates; the statics carry the forearm at one elbow and one forearm angle")
         fore += list(cs)
-    hj = joint_of[bm["hand"]]
-    hand_coords = tuple(c.name for c in hj.coordinates if not c.locked)
+    # the hand's own joint (a weld in Seth 2019; wrist coordinates otherwise) is held at its defaults
     tj = joint_of.get(bm["thorax"])
     thorax_coords = tuple(c.name for c in tj.coordinates) if tj is not None else ()
     inputs = shoulder + tuple(fore)
@@ -398,7 +400,6 @@ def load_osim_model(path, *, bodies: dict | None = None, glenoid: dict | None = 
     # everything in the thorax frame (the thorax held at the file's default pose)
     Rt, pt = P_ground[bm["thorax"]]
     poses = {b: (ca.mtimes(Rt.T, R), ca.mtimes(Rt.T, p - pt)) for b, (R, p) in P_ground.items()}
-    del hand_coords  # the hand joint is held at its defaults (a weld in Seth 2019)
 
     roles = _joint_roles(osim, kin, bm, q, poses, inputs)
     fJ = {b: ca.Function(f"J_{b}", [q], [r["J"]]) for b, r in roles.items()}
@@ -432,10 +433,10 @@ def load_osim_model(path, *, bodies: dict | None = None, glenoid: dict | None = 
     if ac_point is not None:
         reactions.append(Reaction("ac", "ball", "clavicle", "scapula", ("ac.x", "ac.y", "ac.z")))
     r = roles["humerus"]
-    reactions.append(Reaction("gh", r["kind"] if r["kind"] == "ball" else r["kind"], "scapula", "humerus", r["unknowns"]))
-    if r["name"] != "gh" or r["kind"] != "ball":
+    if r["kind"] != "ball":
         raise ModelFileError(f"{path}: joint {r['joint'].name!r} (GH) must be a ball joint (three rotations about "
                              "a fixed centre) for the glenoid cone; it is not")
+    reactions.append(Reaction("gh", "ball", "scapula", "humerus", r["unknowns"]))
     scap_ref = "ac" if ac_point is not None else roles["scapula"]["name"]
     segs = (Segment("clavicle", ("clavicle",), "sc"), Segment("scapula", ("scapula",), scap_ref),
             Segment("humerus", ("humerus",) + CARRIED, "gh", carries_hand_load=True))
