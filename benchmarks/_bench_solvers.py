@@ -192,13 +192,14 @@ def batch_fast_path(asm, pcsa, criterion):
     the median is a per-frame cost of the whole solve step), ``backend_s`` = the DAQP
     update + solve alone. Frames the batched path hands back (``solve_many`` then solves
     them per frame) count as failed here. Returns None when this version of musclefit has
-    no batched path or the criterion is not of the QP kind.
+    no batched path or the criterion is of neither the QP nor the cubed kind (the cube is
+    batched as an SQP on DAQP).
     """
     try:
         from musclefit.optim import ProblemBatch, get_criterion, solve_many
     except ImportError:
         return None
-    if get_criterion(criterion).kind != "QP":
+    if get_criterion(criterion).kind not in ("QP", "SOCP/power-cone"):
         return None
     n = asm.A.shape[0]
     t0 = time.perf_counter()

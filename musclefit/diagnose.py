@@ -18,8 +18,8 @@ user can act on:
 3. **The elements at their limit**: those at ``p_i + s a_i`` in the LP's answer, grouped by
    muscle group (the muscles that ran out).
 
-HiGHS (through scipy) solves the LP: 2-5 ms on the 114-variable DAS4 problem, paid only for
-infeasible frames.
+HiGHS solves the LP (:class:`DiagnosisLP`, warm-started from the previous infeasible frame's
+basis): about 1.1 ms on the 114-variable DAS4 problem, paid only for infeasible frames.
 """
 from __future__ import annotations
 
@@ -60,8 +60,59 @@ class Diagnosis:
         return "; ".join(parts)
 
 
+class DiagnosisLP:
+    """The strength LP of :func:`diagnose` in one HiGHS instance, re-used frame after frame.
+
+    Each frame's LP is passed whole (its numbers change) and started from the previous
+    frame's optimal basis when the sizes match: consecutive infeasible frames are close, so
+    the simplex needs a few iterations instead of a cold solve. Measured on ABD01 with seed
+    001's parameters and ``--passive`` (585 infeasible frames, under cProfile): 1.1 ms a frame
+    against 9.8 ms through ``scipy.optimize.linprog`` (its checks, conversions and a cold
+    start).
+    ``s*`` is unique; where the LP is degenerate the vertex, and so which elements are "at
+    their limit", may depend on the start.
+    """
+
+    def __init__(self):
+        import highspy
+
+        from .optim.backends.daqp_ import _quiet_highs
+        self._hs = highspy
+        self.h = _quiet_highs(highspy)
+        self.h.setOptionValue("presolve", "off")   # it would discard the warm basis
+        self.basis = None
+        self.shape = None
+
+    def solve(self, c, A_ub, b_ub, A_eq, b_eq, lo, hi):
+        """``min c x  s.t.  A_ub x <= b_ub,  A_eq x = b_eq,  lo <= x <= hi``.
+
+        Returns ``(status, x)``: status 0 optimal, 2 infeasible, 4 other (as linprog).
+        """
+        A = np.vstack([A_ub, A_eq])
+        rlo = np.concatenate([np.full(A_ub.shape[0], -np.inf), b_eq])
+        rhi = np.concatenate([b_ub, b_eq])
+        nz = A != 0.0
+        idx = np.nonzero(nz)[1].astype(np.int32)
+        ptr = np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int32)
+        val = A[nz]
+        ncol, nrow = A.shape[1], A.shape[0]
+        h = self.h
+        h.clearModel()
+        h.passModel(ncol, nrow, val.size, 2, 1, 0.0, c, lo, hi, rlo, rhi, ptr, idx, val,
+                    np.zeros(ncol, dtype=np.int32))
+        if self.basis is not None and self.shape == A.shape:
+            h.setBasis(self.basis)
+        h.run()
+        ms = h.getModelStatus().name
+        if ms == "kOptimal":
+            self.basis, self.shape = h.getBasis(), A.shape
+            return 0, np.asarray(h.getSolution().col_value)
+        self.basis = None
+        return (2 if ms == "kInfeasible" else 4), None
+
+
 def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray | None = None,
-             n_facets: int = 32) -> Diagnosis:
+             n_facets: int = 32, lp: DiagnosisLP | None = None) -> Diagnosis:
     """Diagnose one infeasible frame.
 
     Parameters
@@ -72,11 +123,12 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
         Muscle group -> indices into the muscle variables.
     gap_vector : (m,) array, optional
         ``A x_ls - b`` of the least-squares point (``Solution.extras["gap_vector"]``).
+    lp : DiagnosisLP, optional
+        A HiGHS instance to re-use (warm-started from its last frame); a new one if None.
     """
-    from scipy.optimize import linprog
-
     from .optim.problem import cone_to_polygon
 
+    lp = DiagnosisLP() if lp is None else lp
     A, b = np.asarray(problem.A_eq, float), np.asarray(problem.b_eq, float)
     m, n = A.shape
     mi = np.asarray(problem.muscle_idx)
@@ -101,21 +153,20 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
         rhs.append(h)
     ub_x = ub.copy()
     ub_x[mi] = np.inf  # the muscles' upper bound is the strength row above
-    bounds = [(lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None) for lo, hi in zip(lb, ub_x)]
-    bounds.append((0.0, None))
+    lo = np.append(lb, 0.0)
+    hi = np.append(ub_x, np.inf)
     c = np.zeros(n + 1)
     c[n] = 1.0
     A_eq = np.hstack([A, np.zeros((m, 1))])
-    r = linprog(c, A_ub=np.vstack(rows), b_ub=np.concatenate(rhs), A_eq=A_eq, b_eq=b, bounds=bounds,
-                method="highs")
+    status, xs = lp.solve(c, np.vstack(rows), np.concatenate(rhs), A_eq, b, lo, hi)
     unbalanced: tuple = ()
     if gap_vector is not None:
         g = np.asarray(gap_vector, float)
         order = np.argsort(-np.abs(g))
         unbalanced = tuple((problem.eq_name(int(j)), float(abs(g[j]))) for j in order if abs(g[j]) > GAP_TOL)
-    if r.status == 0:
-        s = float(r.x[n])
-        x = r.x[:n]
+    if status == 0:
+        s = float(xs[n])
+        x = xs[:n]
         at = x[mi] >= p + s * a - AT_LIMIT_TOL * np.maximum(a, 1.0) * max(s, 1.0)
         at_limit = {gname: (int(at[list(idx)].sum()), len(idx)) for gname, idx in groups.items()
                     if at[list(idx)].any()}
@@ -123,8 +174,8 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
     # no strength suffices: find the constraint that cannot be met
     limiting = "the equilibrium cannot be met within the bounds of the joint and contact forces"
     if polys:
-        r2 = linprog(c, A_ub=rows[0], b_ub=rhs[0], A_eq=A_eq, b_eq=b, bounds=bounds, method="highs")
-        if r2.status == 0:
+        st2, _ = DiagnosisLP().solve(c, rows[0], rhs[0], A_eq, b, lo, hi)
+        if st2 == 0:
             limiting = "the GH force cannot point into the glenoid (stability cone)"
     return Diagnosis(math.inf, unbalanced, {}, limiting)
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import __version__
 from .errors import MotionDataError, ProblemError
-from .diagnose import diagnose, summarise_diagnoses
+from .diagnose import DiagnosisLP, diagnose, summarise_diagnoses
 from .results import STATUS, Results, check_output, read_results, summarise, write_results  # noqa: F401
 from .kinematics import (GIRDLE_SOURCES, KIN_CHUNK, PLAUSIBLE, POSTURE_COLUMNS, frames_from_motion,  # noqa: F401
                          iter_kinematics, motion_kinematics)
@@ -135,6 +135,7 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
     off = {r.name: np.nan for r in lay.topology.reactions if r.name not in lay.blocks}
     unsolved.update(off)
     chunk = CHUNK if chunk is None else int(chunk)
+    lp = None                       # the diagnosis LP, warm-started from one infeasible frame to the next
     for c0 in range(0, frames.n, chunk):
         sub = _slice_frames(frames, slice(c0, c0 + chunk))
         asm = assemble(model, sub, conoid=conoid, passive=passive, layout=lay)
@@ -161,7 +162,9 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
             note = s.fallback_note
             diag = None
             if s.status in ("infeasible", "optimal_with_reserves"):
-                diag = diagnose(batch.problem(j), group_idx, s.extras.get("gap_vector"))
+                if lp is None:
+                    lp = DiagnosisLP()
+                diag = diagnose(batch.problem(j), group_idx, s.extras.get("gap_vector"), lp=lp)
                 note = "; ".join(x for x in (diag.note(), note) if x)
             if s.x is not None:
                 prev = s
@@ -199,9 +202,8 @@ def solve_frames(model, frames: Frames, criterion: str = "activation2", backend:
 
 def auto_backend(criterion: str) -> str:
     """The backend ``auto`` picks for a motion: :func:`musclefit.optim.choose_backend`
-    (DAQP for the quadratic and min-max criteria, the GH cone as an inscribed 32-facet
-    polygon; Clarabel, exact cone, for the cubed criterion; IPOPT when neither is
-    installed)."""
+    (DAQP for every criterion, the cubed one by SQP, the GH cone as an inscribed 32-facet
+    polygon; Clarabel, exact cone, without DAQP; IPOPT when neither is installed)."""
     from .optim import choose_backend
 
     return choose_backend(criterion)

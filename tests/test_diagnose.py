@@ -94,3 +94,42 @@ def test_summary_groups_the_frames():
     assert "median 1.42x, largest 1.67x" in lines[1]
     assert "arm.force.y (2 frames)" in " ".join(lines) and "pair (2 frames)" in " ".join(lines)
     assert "--reserves" in lines[-1]
+
+
+def test_warm_started_lp_finds_linprogs_factor_on_consecutive_frames():
+    """The re-used HiGHS instance (started from the previous frame's basis) finds the same
+    smallest strength factor as a cold ``scipy.optimize.linprog`` of the same LP."""
+    from scipy.optimize import linprog
+
+    import musclefit
+    from musclefit.diagnose import DiagnosisLP
+    from musclefit.kinematics import frames_from_motion
+    from musclefit.motion import read_motion
+    from musclefit.optim.problem import cone_to_polygon
+    from musclefit.statics import assemble, problem_of
+
+    from conftest import REPO
+
+    model = musclefit.load_model("das4_shoulder_barrientos2005")
+    mo = read_motion(REPO / "datasets" / "motion" / "seth2019" / "FLX21.csv")[60:140:4]
+    asm = assemble(model, frames_from_motion(model, mo)[0])
+    lp = DiagnosisLP()
+    factors = []
+    for j in range(asm.A.shape[0]):
+        p = problem_of(asm, j, model.pcsa * 1e-4)
+        d = diagnose(p, {}, lp=lp)
+        n, k = p.n, p.muscle_idx
+        M = np.zeros((k.size, n + 1))
+        M[np.arange(k.size), k] = 1.0
+        M[:, n] = -p.scale
+        G, h = cone_to_polygon(p.cones[0], 32, inscribed=True)
+        ub = p.ub.copy()
+        ub[k] = np.inf
+        r = linprog(np.eye(n + 1)[n], A_ub=np.vstack([M, np.hstack([G, np.zeros((G.shape[0], 1))])]),
+                    b_ub=np.concatenate([p.passive, h]), A_eq=np.hstack([p.A_eq, np.zeros((p.m, 1))]), b_eq=p.b_eq,
+                    bounds=[(a if np.isfinite(a) else None, b if np.isfinite(b) else None)
+                            for a, b in zip(np.append(p.lb, 0.0), np.append(ub, np.inf))], method="highs")
+        assert r.status == 0
+        assert d.strength_factor == pytest.approx(r.x[n], rel=1e-7, abs=1e-9)
+        factors.append(d.strength_factor)
+    assert max(factors) > 1.0 > min(factors)   # both feasible and infeasible frames were in the run

@@ -172,3 +172,18 @@ def test_motion_and_csvio_do_not_import_each_other():
     for f in ("csvio.py", "trc.py", "opensim_io.py"):
         src = (REPO / "musclefit" / "motion" / f).read_text()
         assert "parse_float" not in src and "read_lines" not in src, f
+
+
+def test_float_column_nulls_and_chunk_offsets():
+    """Arrow columns to numpy from their buffers (no pandas): nulls become NaN, sliced
+    chunks keep their offsets."""
+    import pyarrow as pa
+
+    from musclefit.motion.table import _float_column
+
+    col = pa.chunked_array([pa.array([1.0, None, 3.0, 4.0])[1:], pa.array([5.0, 6.0]),
+                            pa.array([None, 8.0, None, None, 11.0, 12.0, 13.0, 14.0, None, 16.0])[2:]])
+    out = np.empty(len(col))
+    _float_column(col, out)
+    np.testing.assert_array_equal(out, [np.nan, 3.0, 4.0, 5.0, 6.0, np.nan, np.nan, 11.0, 12.0, 13.0, 14.0,
+                                        np.nan, 16.0])

@@ -128,7 +128,8 @@ def test_auto_backend_choice():
     p = shoulder_like(0)
     assert solve(p).backend == "clarabel"                    # exact cone: exact backend
     assert solve(polygonal(p)).backend == "daqp"             # QP without cones: fast path
-    assert solve(p, "activation3").backend == "clarabel"
+    assert solve(p, "activation3").backend == "clarabel"         # exact cone: exact backend
+    assert solve(polygonal(p), "activation3").backend == "daqp"  # no cone: the SQP on DAQP
 
 
 def test_backends_listing():

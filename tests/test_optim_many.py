@@ -149,7 +149,7 @@ def test_solve_many_errors_are_raised_by_the_call(model, abd):
     with pytest.raises(ProblemError, match="criterion 'stress2' needs Problem.pcsa"):
         solve_many(batch, "stress2")
     with pytest.raises(BackendError, match="cannot take criterion 'activation3'"):
-        solve_many(batch, "activation3", "daqp")
+        solve_many(batch, "activation3", "osqp_direct")
     with pytest.raises(ProblemError, match="takes a ProblemBatch"):
         solve_many(batch.problem(0))
 
@@ -328,10 +328,9 @@ def test_verify_vectorised_equals_single_frame(model, abd):
 def test_choose_backend_is_the_pipeline_rule():
     from musclefit.optim.backends import installed
     assert "daqp" in installed() and "clarabel" in installed()
-    for c in ("activation2", "stress2", "force2", "minmax"):
+    for c in ("activation2", "stress2", "force2", "minmax", "activation3"):
         assert choose_backend(c) == "daqp"
         assert choose_backend(c, exact_cones=True) == "clarabel"
-    assert choose_backend("activation3") == "clarabel"
     with pytest.raises(ProblemError, match="unknown criterion"):
         choose_backend("nope")
 

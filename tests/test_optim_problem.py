@@ -98,9 +98,9 @@ def test_stress2_without_pcsa():
 
 
 def test_criterion_backend_cannot_take_names_both():
-    with pytest.raises(BackendError, match=r"backend 'daqp' cannot take criterion 'activation3'"
-                                           r".*backends that can: \['clarabel', 'ipopt'\]"):
-        solve(one_joint(), "activation3", "daqp")
+    with pytest.raises(BackendError, match=r"backend 'osqp' cannot take criterion 'activation3'"
+                                           r".*backends that can: \['clarabel', 'ipopt', 'daqp'\]"):
+        solve(one_joint(), "activation3", "osqp")
 
 
 def test_sparse_A_accepted():

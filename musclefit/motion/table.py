@@ -141,6 +141,23 @@ def _normalised(text: str) -> str:
     return text
 
 
+def _float_column(col, out: np.ndarray) -> None:
+    """A float64 Arrow column into ``out``, nulls as NaN, from its buffers.
+
+    (``to_numpy`` of an array with nulls goes through pyarrow's pandas conversion, which
+    imports pandas: 0.35 s of every command's start-up.)"""
+    o = 0
+    for ch in col.chunks:
+        m = len(ch)
+        bufs = ch.buffers()
+        v = np.frombuffer(bufs[1], dtype=np.float64, count=ch.offset + m)[ch.offset:]
+        out[o:o + m] = v
+        if ch.null_count:
+            bits = np.unpackbits(np.frombuffer(bufs[0], dtype=np.uint8), bitorder="little")
+            out[o:o + m][bits[ch.offset:ch.offset + m] == 0] = np.nan
+        o += m
+
+
 class _Cursor:
     """The lines of a normalised text, one at a time, with their 1-based numbers."""
 
@@ -542,7 +559,7 @@ class _Rows:
             raise _PythonPath
         data = np.empty((n, self.k))
         for j, col in enumerate(table.columns):
-            data[:, j] = col.to_numpy()  # nulls (empty cells, and every cell of an empty line) become NaN
+            _float_column(col, data[:, j])  # nulls (empty cells, and every cell of an empty line): NaN
         finite = np.isfinite(data)
         bad = np.flatnonzero(~finite[:, ~self.gap_cols].all(axis=1))
         stop = int(bad[0]) if bad.size else n

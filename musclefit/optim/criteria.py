@@ -12,7 +12,7 @@ name          J(x)                                   c_i, d_i                   
 activation2   sum w a^2,  a = (x - passive)/scale    sqrt(w)/scale, c*passive     QP
 stress2       sum w (x / pcsa)^2                     sqrt(w)/pcsa, 0              QP
 force2        sum w x^2 (seed 001 "force function")  sqrt(w), 0                   QP
-activation3   sum w a^3, a >= 0                      w^(1/3)/scale, c*passive     SOCP/power-cone (NLP for IPOPT)
+activation3   sum w a^3, a >= 0                      w^(1/3)/scale, c*passive     SOCP/power-cone (NLP for IPOPT, SQP for DAQP)
 minmax        max w a, then sum w a^2 s.t. max <= t*  see below                    LP+QP
 ============  =====================================  ===========================  ========
 
@@ -64,7 +64,7 @@ LP_QP = "LP+QP"               # two stages: LP  min max (e x - f), then the QP u
 CONE = "SOCP/power-cone"      # sum (c x - d)^3 with c x - d >= 0: a cone programme, smooth NLP
 KINDS = {QP: "quadratic programme (diagonal Hessian)",
          LP_QP: "LP (min-max stage) then QP (sum of squares under the max bound)",
-         CONE: "cubed sum: second-order/power-cone programme, smooth NLP for IPOPT"}
+         CONE: "cubed sum: second-order/power-cone programme, smooth NLP for IPOPT, SQP for DAQP"}
 
 
 def _activation_cd(root):

@@ -33,8 +33,8 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from musclefit.errors import BackendError, ProblemError
-from musclefit.optim.backends import (REGISTRY, RawResult, choose_backend, choose_fallback, get_backend,
-                                      installed)
+from musclefit.optim.backends import (REGISTRY, RawResult, check_backend, choose_backend, choose_fallback,
+                                      get_backend, installed)
 from musclefit.optim.criteria import LP_QP, get_criterion, objective_value, standard_form
 from musclefit.optim.problem import Problem, ProblemBatch
 from musclefit.optim.verify import TOL, verify
@@ -106,9 +106,10 @@ def _gap_clarabel(p: Problem):
 
     Conic form ``A_c z + s = b_c``, ``s`` in the cones, ``z = [x, t]``: zero cone for
     fixed variables, nonnegative cone for the other finite bounds and for ``G``, one SOC
-    of size m + 1 for the gap and one SOC(3) per cone. (Through cvxpy this took ~11 ms
-    per frame on the shoulder, directly ~1-3 ms.) Returns None if Clarabel does not
-    solve it.
+    of size m + 1 for the gap and one SOC(3) per cone. ``A_c`` is filled as one dense
+    array and converted once (through cvxpy this took ~11 ms per frame on the shoulder;
+    stacking scipy.sparse blocks, 9 ms; this way about 3 ms, most of it Clarabel's own).
+    Returns None if Clarabel does not solve it.
     """
     import clarabel
     import scipy.sparse as sp
@@ -117,44 +118,45 @@ def _gap_clarabel(p: Problem):
     ilb = np.flatnonzero(np.isfinite(p.lb) & ~fixed)
     iub = np.flatnonzero(np.isfinite(p.ub) & ~fixed)
     ifx = np.flatnonzero(fixed)
-    eye = sp.eye(n + 1, format="csr")
-    blocks, rhs, cones = [], [], []
+    nG = 0 if p.G is None else p.G.shape[0]
+    nrow = ifx.size + ilb.size + iub.size + nG + m + 1 + 3 * len(p.cones)
+    Ac = np.zeros((nrow, n + 1))
+    bc = np.zeros(nrow)
+    cones = []
+    r = 0
     if ifx.size:                                  # x_i = lb_i
-        blocks.append(eye[ifx])
-        rhs.append(p.lb[ifx])
+        Ac[r + np.arange(ifx.size), ifx] = 1.0
+        bc[r:r + ifx.size] = p.lb[ifx]
+        r += ifx.size
         cones.append(clarabel.ZeroConeT(ifx.size))
-    nonneg = 0
     if ilb.size:                                  # x - lb >= 0
-        blocks.append(-eye[ilb])
-        rhs.append(-p.lb[ilb])
-        nonneg += ilb.size
+        Ac[r + np.arange(ilb.size), ilb] = -1.0
+        bc[r:r + ilb.size] = -p.lb[ilb]
+        r += ilb.size
     if iub.size:                                  # ub - x >= 0
-        blocks.append(eye[iub])
-        rhs.append(p.ub[iub])
-        nonneg += iub.size
-    if p.G is not None:                           # h - G x >= 0
-        blocks.append(sp.csr_matrix(np.hstack([p.G, np.zeros((p.G.shape[0], 1))])))
-        rhs.append(p.h)
-        nonneg += p.G.shape[0]
-    if nonneg:
-        cones.append(clarabel.NonnegativeConeT(nonneg))
-    gap = np.zeros((m + 1, n + 1))                # (t, A x - b) in SOC(m + 1)
-    gap[0, n] = -1.0
-    gap[1:, :n] = -p.A_eq
-    blocks.append(sp.csr_matrix(gap))
-    rhs.append(np.concatenate([[0.0], -p.b_eq]))
+        Ac[r + np.arange(iub.size), iub] = 1.0
+        bc[r:r + iub.size] = p.ub[iub]
+        r += iub.size
+    if nG:                                        # h - G x >= 0
+        Ac[r:r + nG, :n] = p.G
+        bc[r:r + nG] = p.h
+        r += nG
+    if ilb.size + iub.size + nG:
+        cones.append(clarabel.NonnegativeConeT(ilb.size + iub.size + nG))
+    Ac[r, n] = -1.0                               # (t, A x - b) in SOC(m + 1)
+    Ac[r + 1:r + 1 + m, :n] = -p.A_eq
+    bc[r + 1:r + 1 + m] = -p.b_eq
+    r += m + 1
     cones.append(clarabel.SecondOrderConeT(m + 1))
     for C in p.cones:                             # C x in SOC(3)
-        blocks.append(sp.csr_matrix(np.hstack([-C, np.zeros((3, 1))])))
-        rhs.append(np.zeros(3))
+        Ac[r:r + 3, :n] = -C
+        r += 3
         cones.append(clarabel.SecondOrderConeT(3))
-    Ac = sp.vstack(blocks, format="csc")
     q = np.zeros(n + 1)
     q[n] = 1.0
     st = clarabel.DefaultSettings()
     st.verbose = False
-    solver = clarabel.DefaultSolver(sp.csc_matrix((n + 1, n + 1)), q, Ac, np.concatenate(rhs),
-                                    cones, st)
+    solver = clarabel.DefaultSolver(sp.csc_matrix((n + 1, n + 1)), q, sp.csc_matrix(Ac), bc, cones, st)
     sol = solver.solve()
     if sol.status != clarabel.SolverStatus.Solved:
         return None
@@ -213,7 +215,7 @@ class Solver:
         self.fallback_name = (choose_fallback(self.backend_name, self.crit)
                               if fallback == "auto" else fallback)
         if self.fallback_name is not None and self.fallback_name != "auto":
-            get_backend(self.fallback_name, criterion)   # fail early on a bad name
+            check_backend(self.fallback_name, criterion)   # fail early on a bad name (no import)
         self.reserves = reserves
         self.options = dict(options or {})
         std = standard_form(problem, self.crit)
@@ -466,7 +468,7 @@ def solve_many(batch: ProblemBatch, criterion="activation2", backend: str = "aut
 
     The multi-frame front door, for every backend. ``backend="auto"`` is
     :func:`~musclefit.optim.choose_backend` ``(criterion)`` (the motion rule: DAQP for the
-    QP and min-max kinds, cones as inscribed polygons; Clarabel for the cubed criterion).
+    QP, min-max and cubed kinds, cones as inscribed polygons).
 
     1. If the backend module has ``solve_many`` (see :mod:`musclefit.optim.backends`), it
        sets the chunk up once and solves frame after frame, warm-started; every answer is
@@ -511,7 +513,7 @@ def solve_many(batch: ProblemBatch, criterion="activation2", backend: str = "aut
     name = choose_backend(crit) if backend == "auto" else backend
     _, mod = get_backend(name, crit.name)
     if fallback not in (None, "auto"):
-        get_backend(fallback, crit.name)
+        check_backend(fallback, crit.name)
     return _iter_many(batch, crit, name, mod, reserves, fallback, options, warm, check)
 
 

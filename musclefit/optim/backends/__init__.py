@@ -28,7 +28,8 @@ name            library                      kinds                   cone       
 clarabel        cvxpy + Clarabel             QP, LP+QP, SOCP         exact (SOC)         no
 osqp            cvxpy + OSQP                 QP (*)                  inscribed polygon   no
 ipopt           CasADi nlpsol + IPOPT        QP, LP+QP, SOCP         smooth (+)          no
-daqp            DAQP on the reduced problem  QP, LP+QP (HiGHS LP)    inscribed polygon   QP kind
+daqp            DAQP on the reduced problem  QP, LP+QP (HiGHS LP),   inscribed polygon   QP, SOCP
+                                             SOCP (SQP on DAQP)
 osqp_direct     osqp.OSQP + update()         QP                      inscribed polygon   no
 ==============  ===========================  ======================  ==================  =========
 
@@ -44,6 +45,7 @@ fallback (clarabel, ipopt, osqp).
 """
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.util
 from dataclasses import dataclass, field
@@ -54,9 +56,16 @@ from musclefit.errors import BackendError
 from musclefit.optim.criteria import CONE, LP_QP, QP, criteria, get_criterion
 
 __all__ = ["BackendInfo", "REGISTRY", "backends", "get_backend", "installed", "RawResult", "RawBatch",
-           "register_backend", "choose_backend", "choose_fallback"]
+           "register_backend", "choose_backend", "choose_fallback", "check_backend"]
 
 _ALL_KINDS = frozenset({QP, LP_QP, CONE})
+
+
+@functools.lru_cache(maxsize=None)
+def _found(package: str) -> bool:
+    """``package`` can be imported (asked once per process: the search costs ~0.2 ms a
+    package, and the front door asks for every infeasible frame)."""
+    return importlib.util.find_spec(package) is not None
 
 
 @dataclass(frozen=True)
@@ -80,7 +89,7 @@ class BackendInfo:
 
     @property
     def installed(self) -> bool:
-        return all(importlib.util.find_spec(r) is not None for r in self.requires)
+        return all(_found(r) for r in self.requires)
 
     def takes(self, criterion) -> bool:
         """True if the backend takes ``criterion`` (a name or a Criterion)."""
@@ -103,7 +112,7 @@ REGISTRY: dict[str, BackendInfo] = {
                     "pip install cvxpy osqp", fallback_rank=2),
         BackendInfo("ipopt", "ipopt_", ("casadi",), _ALL_KINDS, "smooth",
                     "pip install casadi (IPOPT ships with it)", auto_rank=2, fallback_rank=1),
-        BackendInfo("daqp", "daqp_", ("daqp", "highspy", "scipy"), frozenset({QP, LP_QP}), "polygon",
+        BackendInfo("daqp", "daqp_", ("daqp", "highspy", "scipy"), frozenset({QP, LP_QP, CONE}), "polygon",
                     "pip install daqp highspy", reserves_minmax=False, auto_rank=0),
         BackendInfo("osqp_direct", "osqp_direct_", ("osqp", "scipy"), frozenset({QP}), "polygon",
                     "pip install osqp"),
@@ -181,9 +190,9 @@ def choose_backend(criterion="activation2", *, exact_cones: bool = False) -> str
 
     The rule (one for :func:`musclefit.optim.solve`, :func:`musclefit.optim.solve_many`
     and the motion pipeline): the installed backend of lowest ``auto_rank`` that takes the
-    criterion's kind, i.e. **daqp** for the quadratic (QP) and min-max (LP+QP) criteria
-    (measured fastest; the cones as inscribed 32-facet polygons, HiGHS for min-max's LP
-    stage), **clarabel** (exact cones) for the cubed criterion (SOCP/power-cone kind) or
+    criterion's kind, i.e. **daqp** for the quadratic (QP), min-max (LP+QP) and cubed
+    (SOCP/power-cone kind, by SQP on DAQP) criteria (measured fastest; the cones as
+    inscribed 32-facet polygons, HiGHS for min-max's LP stage), **clarabel** (exact cones)
     when DAQP is missing, **ipopt** when neither is installed. ``exact_cones=True`` (what
     the per-frame front door passes for a Problem with cones) skips the polygon backends, so
     an exact cone stays exact: clarabel, then ipopt.
@@ -217,14 +226,15 @@ def choose_fallback(primary: str, criterion) -> str | None:
     return None
 
 
-def get_backend(name: str, criterion: str | None = None):
-    """Return ``(info, module)`` of backend ``name``, importing it now.
+def check_backend(name: str, criterion: str | None = None) -> BackendInfo:
+    """The :class:`BackendInfo` of ``name`` after :func:`get_backend`'s checks, without
+    importing the backend (the fallback's cvxpy import alone takes 1.4 s of start-up, paid
+    only if the fallback is used).
 
     Raises
     ------
     BackendError
-        Unknown or uninstalled backend (lists the installed ones and what to install),
-        or a criterion the backend cannot take (naming both).
+        As :func:`get_backend`.
     """
     info = REGISTRY.get(name)
     if info is None:
@@ -239,6 +249,19 @@ def get_backend(name: str, criterion: str | None = None):
         able = [n for n in installed() if REGISTRY[n].takes(criterion)]
         raise BackendError(f"backend {name!r} cannot take criterion {criterion!r} "
                            f"(it takes {sorted(info.criteria)}); backends that can: {able}")
+    return info
+
+
+def get_backend(name: str, criterion: str | None = None):
+    """Return ``(info, module)`` of backend ``name``, importing it now.
+
+    Raises
+    ------
+    BackendError
+        Unknown or uninstalled backend (lists the installed ones and what to install),
+        or a criterion the backend cannot take (naming both).
+    """
+    info = check_backend(name, criterion)
     mod = _MODULES.get(name)
     if mod is None:
         mod = importlib.import_module(info.module if "." in info.module else f"{__name__}.{info.module}")

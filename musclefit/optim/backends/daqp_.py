@@ -32,10 +32,20 @@ eps 1e-9 + polish) on the same frames: 18 / 14 ms (1600 / 1175 ADMM iterations).
 minmax: HiGHS LP (cold ~170 simplex iterations, 3.4 ms; warm basis 0-5 iterations,
 1.3 ms) then DAQP.
 
+The cubed criterion (``power`` 3, the ``SOCP/power-cone`` kind) is solved by SQP on the
+same reduced problem (:func:`cubic_sqp`): Newton models of the separable cube, each a QP
+with DAQP's fixed Hessian ``2 I`` after a rescaling of the variables, the first taken at
+the previous frame's activations, an exact line search on the cube. Measured on ABD01's
+1,091 frames (batched): 1-7 SQP steps a frame (median 4 DAQP iterations in all), 0.5 ms a
+frame with the set-up, against Clarabel's 17 ms; its optimum is lower than Clarabel's on
+every frame compared (Clarabel's interior point stops 1e-8..3e-6 short on this flat
+objective, and ends some frames "optimal_inaccurate").
+
 Batched (:func:`solve_many`, reached through :func:`musclefit.optim.solve_many`): for the
 QP kind the reduction of a chunk of frames is done in stacked numpy operations, block by
 block (:data:`BLOCK` frames), and the frame loop only updates and solves one
-``daqp.Model``; min-max and the cubed criterion are declined (per-frame path).
+``daqp.Model`` (for the cubed criterion: the SQP's steps); min-max is declined
+(per-frame path).
 """
 from __future__ import annotations
 
@@ -48,7 +58,7 @@ import daqp
 import numpy as np
 
 from musclefit.optim.backends import RawBatch, RawResult, polygon_rows
-from musclefit.optim.criteria import MINMAX_ABS_SLACK, MINMAX_REL_SLACK, QP
+from musclefit.optim.criteria import CONE, MINMAX_ABS_SLACK, MINMAX_REL_SLACK, QP
 
 #: DAQP exitflag -> musclefit status.
 STATUS = {1: "optimal", 2: "failed",  # 2: optimal only after softening constraints
@@ -87,6 +97,89 @@ def _lapack():
 DEFAULTS = dict(primal_tol=1e-9, iter_limit=2000)
 #: Frames set up together by :func:`solve_many` (its arrays stay in cache; measured).
 BLOCK = 128
+#: The cubed criterion's SQP: stop when the step moves no activation by more than SQP_TOL
+#: (in the normalised activations, ~1); hand the frame back after SQP_MAXIT steps.
+SQP_TOL = 1e-10
+SQP_RTOL = 1e-15
+SQP_MAXIT = 60
+#: Curvature floor of the SQP model, relative to the largest activation (the cube's
+#: curvature 6a vanishes at a = 0, where the QP step would be unbounded).
+SQP_AMIN = 1e-4
+
+
+def _sense_of(lam, sense0):
+    """DAQP sense flags of the active set ``lam`` (1 upper, 3 lower), equalities from sense0."""
+    a = np.where(lam > 0.0, _ACTIVE, np.where(lam < 0.0, _ACTIVE | _LOWER, 0)).astype(np.int32)
+    return a, np.maximum(a, sense0)
+
+
+def cubic_sqp(update, solve, rows, bl, bu, d, sense0, sense, a0=None):
+    """``min sum (z_i - d_i)^3`` over ``bl <= [z; rows z] <= bu`` (with ``z >= d`` among
+    ``bl``) by sequential quadratic programming on a DAQP model whose Hessian is ``2 I``.
+
+    The objective is convex where ``z >= d`` and separable, so each step solves its Newton
+    model exactly as a QP: with ``a = z_k - d``, gradient ``g = 3 a^2`` and curvature
+    ``h = 6 max(a, SQP_AMIN max a)``, the model ``g'(z - z_k) + (z - z_k)' diag(h) (z - z_k) / 2``
+    in the variables ``u = sqrt(h / 2) z`` has DAQP's fixed Hessian ``2 I``: only the linear
+    term, the columns of ``rows`` and the simple bounds are rescaled. The first model is
+    taken at ``d + a0`` (``a0``: the previous frame's activations, in these units), or is
+    ``min sum (z - d)^2`` without one; its answer is feasible, and every later iterate is a
+    convex combination of feasible points, at the exact minimiser of the cubic along the
+    step (the root of a quadratic). The active set warm-starts each QP from the last.
+
+    Converged: the step is below :data:`SQP_TOL`, or its first-order gain is below
+    :data:`SQP_RTOL` of the objective. Returns ``(z, flag, iterations, lam, steps)``; ``z``
+    None unless DAQP's flags were 1 and it converged within :data:`SQP_MAXIT` steps (else
+    ``flag`` 0).
+    """
+    k = d.size
+    if a0 is None:
+        update(f=-2.0 * d, A=rows, bupper=bu, blower=bl, sense=sense)
+    else:
+        h = 6.0 * np.maximum(a0, SQP_AMIN * max(float(a0.max()), 1e-12))
+        s = np.sqrt(0.5 * h)
+        bus, bls = bu.copy(), bl.copy()
+        bus[:k] *= s
+        bls[:k] *= s
+        update(f=(3.0 * a0 * a0 - h * (d + a0)) / s, A=rows / s, bupper=bus, blower=bls, sense=sense)
+    x, _, flag, info = solve()
+    iters = int(info.get("iterations", 0))
+    if flag != 1:
+        return None, flag, iters, None, 0
+    z = np.asarray(x, dtype=float) if a0 is None else np.asarray(x, dtype=float) / s
+    z = z.copy()
+    lam = info["lam"]
+    bus, bls = bu.copy(), bl.copy()
+    for step in range(1, SQP_MAXIT + 1):
+        a = np.maximum(z - d, 0.0)
+        h = 6.0 * np.maximum(a, SQP_AMIN * max(float(a.max()), 1e-12))
+        s = np.sqrt(0.5 * h)
+        np.multiply(bu[:k], s, out=bus[:k])
+        np.multiply(bl[:k], s, out=bls[:k])
+        _, sense = _sense_of(lam, sense0)
+        update(f=(3.0 * a * a - h * z) / s, A=rows / s, bupper=bus, blower=bls, sense=sense)
+        x, _, flag, info = solve()
+        iters += int(info.get("iterations", 0))
+        if flag != 1:
+            return None, flag, iters, None, step
+        lam = info["lam"]
+        dz = np.asarray(x) / s - z
+        # the cubic along the step: phi'(t) / 3 = A0 + 2 A1 t + A2 t^2 (convex: phi' rises)
+        A0 = float(np.dot(a * a, dz))
+        A1 = float(np.dot(a, dz * dz))
+        A2 = float(np.dot(dz * dz, dz))
+        # converged: the step is below SQP_TOL, or what it would gain (3 A0 to first order)
+        # is below SQP_RTOL of J: the QP's answers are exact to rounding only, so near the
+        # optimum their step stops being a descent direction (A0 >= 0)
+        if float(np.max(np.abs(dz))) <= SQP_TOL or -3.0 * A0 <= SQP_RTOL * float(np.dot(a * a, a)):
+            return z, 1, iters, lam, step
+        t = 1.0
+        if A0 + 2.0 * A1 + A2 > 0.0:
+            den = A1 + math.sqrt(max(A1 * A1 - A0 * A2, 0.0))
+            if den > 0.0:
+                t = min(-A0 / den, 1.0)            # the root in (0, 1), without cancellation
+        z += t * dz
+    return None, 0, iters, None, SQP_MAXIT
 
 
 class Reduced:
@@ -225,6 +318,9 @@ class DaqpCompiled:
             # 2.9 ms cold, measured) and it would discard the warm-start basis
             self.highs.setOptionValue("presolve", "off")
             self._hs = highspy
+        self.cubic = std.power == 3
+        if self.cubic and std.z_idx.size:
+            raise ValueError("daqp backend: the cubed criterion with reserves is not supported")
         self._lp_idx = None
         self.sense0 = np.zeros(red.nO + red.nrows, dtype=np.int32)
         self.sense0[red.nO: red.nO + red.neq] = _EQ
@@ -232,7 +328,7 @@ class DaqpCompiled:
         self.diag = np.arange(red.nO)
         self.model = daqp.Model()
         nr = red.nrows
-        self.model.setup(np.eye(red.nO), np.zeros(red.nO), np.zeros((nr, red.nO)),
+        self.model.setup((2.0 if self.cubic else 1.0) * np.eye(red.nO), np.zeros(red.nO), np.zeros((nr, red.nO)),
                          np.ones(red.nO + nr), -np.ones(red.nO + nr), self.sense0.copy())
         self.model.settings = opts
 
@@ -316,20 +412,38 @@ class DaqpCompiled:
             bu[: red.k] = np.minimum(bu[: red.k], cap)
         ws = None if warm is None or not warm.extras else warm.extras.get("daqp_sense")
         sense = self.sense0 if ws is None or ws.shape != self.sense0.shape else self.sense0 | ws
-        self.model.update(H=H, f=f, A=rows, bupper=bu, blower=bl, sense=sense)
-        x, fval, flag, info = self.model.solve()
+        if self.cubic:
+            # in z = c y (DAQP's Hessian stays 2 I): the SQP of cubic_sqp
+            k, c = red.k, std.c
+            bu[:k] *= c
+            bl[:k] *= c
+            np.maximum(bl[:k], std.d, out=bl[:k])
+            a0 = None if warm is None or not warm.extras else warm.extras.get("sqp_a")
+            if a0 is not None and a0.shape != std.d.shape:
+                a0 = None
+            z, flag, it, lam, steps = cubic_sqp(self.model.update, self.model.solve, rows / c, bl, bu, std.d,
+                                                self.sense0, sense, a0)
+            x = None if z is None else z / c
+            if z is not None:
+                extras["sqp_a"] = np.maximum(z - std.d, 0.0)
+            info = {"iterations": it, "lam": lam}
+            raw = (f"cubic SQP did not converge in {SQP_MAXIT} steps" if flag == 0
+                   else f"daqp exitflag {flag} (SQP, {steps} steps)")
+        else:
+            self.model.update(H=H, f=f, A=rows, bupper=bu, blower=bl, sense=sense)
+            x, fval, flag, info = self.model.solve()
+            raw = f"daqp exitflag {flag}"
         status = STATUS.get(int(flag), "failed")
         if status != "optimal":
             return RawResult(status, None, int(info.get("iterations", 0)),
-                             time.perf_counter() - t0, f"daqp exitflag {flag}", extras)
-        lam = np.asarray(info["lam"])
-        act = np.where(lam > 0, _ACTIVE, np.where(lam < 0, _ACTIVE | _LOWER, 0)).astype(np.int32)
+                             time.perf_counter() - t0, raw, extras)
+        act, _ = _sense_of(np.asarray(info["lam"]), self.sense0)
         act[nO: nO + red.neq] = 0
         extras["daqp_sense"] = act
         y = red.full(std, np.asarray(x), r0, K)
         extras["y"] = y
         return RawResult("optimal", y, int(info.get("iterations", 0)),
-                         time.perf_counter() - t0, f"daqp exitflag {flag}", extras)
+                         time.perf_counter() - t0, raw, extras)
 
 
 def build(std, criterion, options=None):
@@ -369,13 +483,17 @@ def solve_many(batch, crit, options=None, warm=None):
     array). The frames start cold at the first (``warm`` is not used: results do not
     depend on where a chunk starts).
 
-    Declines (returns None) for criteria other than the QP kind (min-max and the cubed
-    criterion stay on the per-frame path), muscles not first in ``x``, a cone on muscle
+    The cubed criterion (``CONE`` kind, power 3) runs :func:`cubic_sqp` per frame on the
+    same rows and bounds (its floor ``z >= d``), warm-started from the previous frame's
+    activations; a frame whose SQP does not converge is handed back.
+
+    Declines (returns None) for the min-max kind (it stays on the per-frame path), muscles not first in ``x``, a cone on muscle
     variables or more reactions than equations. Rank-deficient reaction columns and
     non-optimal DAQP exits are handed back (``raw_status`` says why). Options: ``n_facets``
     (default 32) and DAQP settings.
     """
-    if crit.kind != QP:
+    cubic = crit.kind == CONE and crit.power == 3
+    if crit.kind != QP and not cubic:
         return None
     A, b, lb, ub = batch.A, batch.b, batch.lb, batch.ub
     t0 = time.perf_counter()
@@ -395,8 +513,8 @@ def solve_many(batch, crit, options=None, warm=None):
     c, d = crit.coefficients_of(scale, passive, batch.pcsa, batch.weight_vector())
     kappa = np.mean(c, axis=1) * np.mean(scale, axis=1)  # conditioning only: argmin unchanged
     c = c / kappa[:, None]
-    f = d / kappa[:, None]
-    f *= -2.0                                            # the linear term -2 d
+    dz = d / kappa[:, None]                              # d in the scaled variables z = c y
+    f = -2.0 * dz                                        # the linear term -2 d
     lbE, ubE = lb[:, k:], ub[:, k:]
     jr = np.flatnonzero(np.isfinite(lbE[0]) | np.isfinite(ubE[0]))
     nj = jr.size
@@ -422,10 +540,12 @@ def solve_many(batch, crit, options=None, warm=None):
     x_out = np.full((N, n), np.nan)
     act = np.zeros((N, k + nr), dtype=np.int32)          # the active sets, for the extras
     iters = np.zeros(N, dtype=int)
+    steps = np.zeros(N, dtype=int)                       # SQP steps (cubed criterion)
     flags = np.zeros(N, dtype=int)
     times = np.zeros(N)
     rank_ok = np.zeros(N, dtype=bool)
     sense = sense0
+    a_prev = None                                        # the cubed criterion's last activations (z units)
     loop = 0.0
     for s0 in range(0, N, B):
         s1 = min(s0 + B, N)
@@ -471,6 +591,8 @@ def solve_many(batch, crit, options=None, warm=None):
             ub_[:, k + j1:] = np.matmul(np.matmul(Cb, r0[:, gE, None])[:, :, 0], negP.T)
         np.multiply(ub[s0:s1, :k], cb, out=ub_[:, :k])
         np.multiply(lb[s0:s1, :k], cb, out=lb_[:, :k])
+        if cubic:                                        # the cube is convex for z >= d only
+            np.maximum(lb_[:, :k], dz[s0:s1], out=lb_[:, :k])
         if s0 == 0:
             model.setup(2.0 * np.eye(k), f[0], rows[0], bu[0], bl[0], sense0.copy())
             model.settings = opts
@@ -480,10 +602,16 @@ def solve_many(batch, crit, options=None, warm=None):
             if not ok[i]:
                 continue
             t2 = clock()
-            update(f=f[g], A=rb[i], bupper=ub_[i], blower=lb_[i], sense=sense)
-            x, _, flag, info = solve()
+            if cubic:
+                x, flag, iters[g], lam, steps[g] = cubic_sqp(update, solve, rb[i], lb_[i], ub_[i], dz[g],
+                                                             sense0, sense, a_prev)
+                info = {"lam": lam}
+                a_prev = None if x is None else np.maximum(x - dz[g], 0.0)
+            else:
+                update(f=f[g], A=rb[i], bupper=ub_[i], blower=lb_[i], sense=sense)
+                x, _, flag, info = solve()
+                iters[g] = info.get("iterations", 0)
             times[g] = clock() - t2
-            iters[g] = info.get("iterations", 0)
             flags[g] = flag
             if flag == 1:
                 x_out[g, :k] = x
@@ -508,7 +636,10 @@ def solve_many(batch, crit, options=None, warm=None):
     for fl in np.unique(flags[rank_ok]):
         sel = rank_ok & (flags == fl)
         status[sel] = STATUS.get(int(fl), "failed")
-        raw_status[sel] = f"daqp exitflag {int(fl)}"
+        raw_status[sel] = (f"cubic SQP did not converge in {SQP_MAXIT} steps" if cubic and fl == 0
+                           else f"daqp exitflag {int(fl)}")
+    if cubic:
+        raw_status[optimal] = [f"daqp exitflag 1 (SQP, {int(n)} steps)" for n in steps[optimal]]
     extras = [{"daqp_sense": act[g]} if optimal[g] else {} for g in range(N)]
     setup = time.perf_counter() - t0 - loop
     return RawBatch(status, x_out, iters, times, raw_status, setup, extras)
