@@ -111,7 +111,8 @@ def targets(res: dict) -> list[dict]:
         add(f"half-infeasible motion ({inf['trial']}, barrientos2005 + passive), solve step", inf["solve_fps"],
             TARGETS["e2e_fps_infeasible"], "frames/s", True,
             f"{inf['infeasible']} of {inf['frames']} frames infeasible, each diagnosed; whole process "
-            f"{inf['fps']:.0f} frames/s ({inf['wall_s']:.2f} s)")
+            f"{inf['fps']:.0f} frames/s ({inf['wall_s']:.2f} s); geometry "
+            f"{'compiled' if inf.get('compiled_geometry') else 'interpreted'}")
     for key, what in (("all", "CasADi functions only"), ("all_compiled", "with the compiled geometry library")):
         b = res.get("build", {}).get(key)
         if b:

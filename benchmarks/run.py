@@ -468,6 +468,15 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
     t = "ABD01" if "ABD01" in cfg.e2e_trials else cfg.e2e_trials[0]
     f = file_of(t, nd or motions[t].n_frames)
     res_file = tmp / "cli_infeasible.csv"
+    compiled_weak = False
+    if cfg.compile_geometry:
+        # the weak set is its own model file, so its own compiled library: built first, as a
+        # user's second run would find it (the default path's runs use the compiled geometry too)
+        import musclefit
+
+        t0 = time.perf_counter()
+        compiled_weak = musclefit.load_model("das4_shoulder_barrientos2005", compiled=True).evaluator.compiled
+        log(f"compiled the geometry of das4_shoulder_barrientos2005 in {time.perf_counter() - t0:.1f} s")
     cmd = [sys.executable, "-m", "musclefit.cli", "solve", f, "--model", "das4_shoulder_barrientos2005", "--passive",
            "-o", str(res_file), "-q", "--accept-unsolved"]
     t0 = time.perf_counter()
@@ -476,7 +485,7 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
     n = nd or motions[t].n_frames
     m = re.search(r"solve time: ([0-9.]+) s", proc.stdout)
     c = re.search(r"infeasible: (\d+)", proc.stdout)
-    inf = dict(trial=t, frames=n, wall_s=wall, fps=n / wall, exit_status=proc.returncode,
+    inf = dict(trial=t, frames=n, wall_s=wall, fps=n / wall, exit_status=proc.returncode, compiled_geometry=compiled_weak,
                solve_s=float(m.group(1)) if m else None, infeasible=int(c.group(1)) if c else None,
                diagnosis_lines=[ln for ln in proc.stdout.splitlines() if "could not carry" in ln or "infeasible"
                                 in ln][:3],

@@ -118,8 +118,8 @@ def test_infeasible_frames_are_handed_back_and_confirmed(model):
     assert [bool(s.extras.get("batched")) for s in sols] == [True, False, True, False]
     for s in sols[1::2]:
         assert s.x is None and s.gap > 1.0
-        assert s.fallback_note.startswith("batched fast path: daqp exitflag") and \
-            s.fallback_note.endswith("; solved per frame")
+        assert s.fallback_note.startswith("batched fast path: daqp exitflag -1") and \
+            s.fallback_note.endswith("; confirmed per frame")   # its claim confirmed, not solved again
         assert s.extras["batch_note"].startswith("daqp exitflag")
     # with reserves the handed-back frames come back with reserve actuators
     rs = list(solve_many(batch, "activation2", "daqp", reserves=True))
@@ -342,3 +342,33 @@ def test_choose_backend_without_daqp_and_clarabel(monkeypatch):
         monkeypatch.setitem(backends_mod.REGISTRY, name,
                             BackendInfo(**{**info.__dict__, "requires": ("surely_not_installed_pkg",)}))
     assert choose_backend("activation2") == "ipopt" and choose_backend("activation3") == "ipopt"
+
+
+def test_an_infeasibility_claim_is_confirmed_not_solved_again(model, monkeypatch):
+    """A frame the batched path finds infeasible goes to the gap with the backend's claim;
+    the per-frame backend is not called for it (and a wrong claim is caught by the gap)."""
+    from musclefit.optim.backends import RawBatch
+
+    q = np.tile(model.reference_coordinates(), (2, 1))
+    fr = statics.frames_from_coordinates(model, q, hand_load=[0.0, 30.0])
+    batch = ProblemBatch.from_assembled(statics.assemble(model, fr), model.pcsa * 1e-4)
+    daqp_ = importlib.import_module("musclefit.optim.backends.daqp_")
+    calls = []
+    real = daqp_.DaqpCompiled.solve
+    monkeypatch.setattr(daqp_.DaqpCompiled, "solve", lambda self, std, warm=None: calls.append(1) or real(self, std, warm))
+    sols = list(solve_many(batch, "activation2", "daqp"))
+    assert [s.status for s in sols] == ["optimal", "infeasible"] and calls == []
+    # a claim that is wrong (frame 0 is feasible) is refused by the gap and falls back
+    real_many = daqp_.solve_many
+
+    def lying(*a, **k):
+        rb = real_many(*a, **k)
+        st = rb.status.copy()
+        st[0] = "infeasible"
+        x = rb.x.copy()
+        x[0] = np.nan
+        return RawBatch(st, x, rb.iterations, rb.solve_time, rb.raw_status, rb.setup_time, rb.extras)
+    monkeypatch.setattr(daqp_, "solve_many", lying)
+    sols = list(solve_many(batch, "activation2", "daqp"))
+    assert sols[0].status == "optimal" and sols[0].backend == "clarabel"
+    assert "claimed infeasible, but least-squares gap" in sols[0].fallback_note

@@ -280,7 +280,8 @@ class Solver:
             raw.status = "failed"
         return raw
 
-    def solve(self, problem: Problem, warm: Solution | None = None, check: bool = True) -> Solution:
+    def solve(self, problem: Problem, warm: Solution | None = None, check: bool = True,
+              claim: RawResult | None = None) -> Solution:
         """Solve one frame of this solver's structure.
 
         Parameters
@@ -291,6 +292,11 @@ class Solver:
             The previous frame's solution (warm start where the backend can use it).
         check : bool
             Validate the problem first (60-100 us; skip only for trusted input).
+        claim : RawResult, optional
+            The primary backend's answer for this very frame, already computed (the
+            batched path hands back a frame it found infeasible with its claim): taken
+            instead of solving again, and confirmed, fallen back or re-solved with reserves
+            as any answer of the primary backend.
         """
         if check:
             problem.check()
@@ -302,7 +308,7 @@ class Solver:
         std = standard_form(problem, self.crit)
         build = 0.0
         comp = self._primary
-        raw = self._run(comp, std, warm)
+        raw = self._run(comp, std, warm) if claim is None else claim
         note = ""
         gapinfo = None
         if raw.status == "infeasible":
@@ -480,9 +486,12 @@ def solve_many(batch: ProblemBatch, criterion="activation2", backend: str = "aut
        backend has no ``solve_many`` or declines), is solved through the per-frame
        :class:`Solver` (compiled once per structure, cached as :func:`solve` does),
        warm-started from the previous frame's Solution that has forces, with its
-       infeasibility confirmation, fallback and reserves. The reason it was handed back is
+       infeasibility confirmation, fallback and reserves (a frame the backend found
+       infeasible is not solved again: its claim goes straight to the confirmation). The
+       reason it was handed back is
        in ``extras["batch_note"]`` and, when the per-frame solve has no note of its own, in
-       ``fallback_note`` as ``"batched fast path: <reason>; solved per frame"``.
+       ``fallback_note`` as ``"batched fast path: <reason>; solved per frame"`` (``confirmed
+       per frame`` for an infeasibility claim).
 
     Parameters
     ----------
@@ -545,13 +554,20 @@ def _iter_many(batch, crit, name, mod, reserves, fallback, options, warm, check)
                 solver, built = _cached_solver(p, crit, name, fallback, reserves, options)
             else:
                 built = 0.0
-            sol = solver.solve(p, warm=prev, check=False)
+            claim = None
+            if bt is not None and bt.raw.status[j] == "infeasible":
+                # the backend's own infeasibility claim for this frame: confirmed (gap),
+                # fallen back or re-solved with reserves, not solved a second time
+                claim = RawResult("infeasible", None, int(bt.raw.iterations[j]), float(bt.raw.solve_time[j]),
+                                  str(bt.raw.raw_status[j]))
+            sol = solver.solve(p, warm=prev, check=False, claim=claim)
             if bt is not None and j == 0:
                 built += bt.setup_time
             if built:
                 sol = replace(sol, build_time=sol.build_time + built)
             if bt is not None and bt.note[j]:
-                note = sol.fallback_note or f"batched fast path: {bt.note[j]}; solved per frame"
+                how = "confirmed" if claim is not None else "solved"
+                note = sol.fallback_note or f"batched fast path: {bt.note[j]}; {how} per frame"
                 sol = replace(sol, fallback_note=note, extras={**sol.extras, "batch_note": str(bt.note[j])})
         if sol.x is not None:
             prev = sol
