@@ -32,7 +32,7 @@ import numpy as np
 from . import __version__
 from .errors import MotionDataError, ProblemError
 from .diagnose import DiagnosisLP, diagnose, summarise_diagnoses
-from .results import STATUS, Results, check_output, read_results, summarise, write_results  # noqa: F401
+from .results import STATUS, Results, ResultRows, check_output, read_results, summarise, write_results  # noqa: F401
 from .kinematics import (GIRDLE_SOURCES, KIN_CHUNK, PLAUSIBLE, POSTURE_COLUMNS, frames_from_motion,  # noqa: F401
                          iter_kinematics, motion_kinematics)
 from .statics import Assembled, Frames, assemble, make_layout
@@ -283,7 +283,8 @@ def _group_index(model) -> dict[str, tuple[int, ...]]:
 class RowBuilder:
     """Results rows of a run, built from its :class:`FrameResult` objects a chunk at a
     time: :meth:`add` each solved frame, :meth:`flush` the rows gathered so far as a pandas
-    table (full columns: posture, plausibility, IK fit), whatever their number, so that
+    table or :class:`~musclefit.results.ResultRows` (full columns: posture, plausibility, IK
+    fit), whatever their number, so that
     an interrupted run writes the same columns as a complete one."""
 
     def __init__(self, model, kin, conoid: bool, reserves: bool, passive: bool, first_frame: int = 0):
@@ -314,10 +315,10 @@ class RowBuilder:
         """Frame ``i`` of ``kin`` (counted from its first frame)."""
         self._pending.append((i, r))
 
-    def flush(self):
-        """The rows added since the last flush (a pandas table; empty when none)."""
-        import pandas as pd
-
+    def flush(self, raw: bool = False):
+        """The rows added since the last flush (a pandas table; empty when none), or with
+        ``raw`` the same rows as :class:`~musclefit.results.ResultRows` (numpy arrays, no
+        pandas: what the streamed writer takes)."""
         done = self._pending
         sch, B = self.schema, self.schema.blocks
         n = len(done)
@@ -350,20 +351,17 @@ class RowBuilder:
             for j, r in enumerate(rs):
                 if r.passive_forces is not None and r.tensions is not None:
                     v[j, p0:p0 + len(self.groups)] = [float(np.sum(r.passive_forces[list(g)])) for g in self.groups]
-        t = pd.DataFrame(v, columns=list(sch.numeric))
         time_ = self.kin.frames.time
-        t.insert(0, "status", [r.status for r in rs])
-        t.insert(0, "time", np.asarray(time_, float)[idx] if time_ is not None else (idx + self.first).astype(float))
         flags = self.kin.flags[idx]
         parts = [flags, [r.note for r in rs]]
         if self.ik_notes is not None:
             parts.insert(0, self.ik_notes[idx])
-        t["note"] = ["; ".join(x for x in p if x) for p in zip(*parts)]
-        t["implausible"] = (flags != "").astype(float)
-        for c, a in self.ik_columns.items():
-            t[c] = a[idx]
+        t = ResultRows(time=np.asarray(time_, float)[idx] if time_ is not None else (idx + self.first).astype(float),
+                       status=[r.status for r in rs], names=list(sch.numeric), block=v,
+                       note=["; ".join(x for x in p if x) for p in zip(*parts)],
+                       implausible=(flags != "").astype(float), extra={c: a[idx] for c, a in self.ik_columns.items()})
         self._pending = []  # only now: an interruption while building keeps the rows pending
-        return t
+        return t if raw else t.to_pandas()
 
 
 KEEP_FRAME_RESULTS = 20000  # Results.frame_results is kept for motions up to this length
@@ -412,9 +410,10 @@ def run_motion(model, motion, sink, *, criterion: str = "activation2", backend: 
                girdle: str | None = None, hand_load_kg: float | None = None, gh_constraint: bool = True,
                conoid: bool | None = None, reserves: bool = False, weights=None, cutoff_hz: float | str = "auto",
                progress: bool = False, on_result=None, passive: bool = False, strict: bool = False,
-               on_frames=None, state: RunState | None = None) -> dict:
+               on_frames=None, state: RunState | None = None, raw_rows: bool = False) -> dict:
     """Solve every frame of ``motion``, handing the results rows to ``sink(table)`` a chunk
-    at a time (in frame order), and return the run's metadata.
+    at a time (in frame order), and return the run's metadata. ``table`` is a pandas table,
+    or with ``raw_rows`` a :class:`~musclefit.results.ResultRows` (no pandas).
 
     Memory does not grow with the frames beyond the motion itself: the kinematics of a long
     static motion are built :data:`~musclefit.kinematics.KIN_CHUNK` frames at a time
@@ -460,14 +459,14 @@ def run_motion(model, motion, sink, *, criterion: str = "activation2", backend: 
                 if bar is not None:
                     bar.update(1)
                 if len(rows) >= FLUSH:
-                    sink(rows.flush())
+                    sink(rows.flush(raw_rows))
             if len(rows):
-                sink(rows.flush())
+                sink(rows.flush(raw_rows))
     finally:
         if bar is not None:
             bar.close()
         if rows is not None and len(rows):
-            sink(rows.flush())
+            sink(rows.flush(raw_rows))
     meta = run_metadata(model, motion, state, criterion=criterion, backend=backend, mode=mode, girdle=girdle,
                         hand_load_kg=hand_load_kg, gh_constraint=gh_constraint, conoid=conoid,
                         reserves=reserves, passive=passive, cutoff_hz=cutoff_hz, weights=weights)
@@ -573,7 +572,7 @@ def solve_motion_to_file(model, motion, path, *, force: bool = False, state: Run
                 stats.update(t)
 
         try:
-            meta = run_motion(model, motion, sink, state=state, **options)
+            meta = run_motion(model, motion, sink, state=state, raw_rows=True, **options)
         except BaseException:
             if w.rows:
                 with shield():

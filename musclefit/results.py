@@ -254,6 +254,88 @@ def _sha256(path: Path) -> str:
 TEXT_COLUMNS = ("status", "note")
 
 
+def _float_array(x: np.ndarray):
+    """A float64 Arrow array of ``x``, NaN as null (as ``Table.from_pandas`` makes it: an
+    empty CSV cell), built from buffers: ``pa.array`` imports pandas."""
+    import pyarrow as pa
+
+    x = np.ascontiguousarray(x, dtype=float)
+    nan = np.isnan(x)
+    valid = pa.py_buffer(np.packbits(~nan, bitorder="little")) if nan.any() else None
+    return pa.Array.from_buffers(pa.float64(), x.size, [valid, pa.py_buffer(x)], null_count=int(nan.sum()))
+
+
+def _string_array(strings):
+    """A UTF-8 Arrow array of ``strings``, from buffers (``pa.array`` imports pandas)."""
+    import pyarrow as pa
+
+    enc = [str(s).encode("utf-8") for s in strings]
+    off = np.zeros(len(enc) + 1, dtype=np.int64)
+    np.cumsum([len(e) for e in enc], out=off[1:])
+    return pa.Array.from_buffers(pa.large_string(), len(enc), [None, pa.py_buffer(off), pa.py_buffer(b"".join(enc))])
+
+
+class ResultRows:
+    """A chunk of results rows as numpy arrays, in the column order of a results table:
+    ``time``, ``status``, the numeric block (``names``, one column of ``block`` each),
+    ``note``, ``implausible``, then ``extra`` (the IK fit's columns).
+
+    What a streamed run hands its writer (:func:`musclefit.pipeline.solve_motion_to_file`):
+    CSV is written from it and the summary counted from it without pandas, whose import is
+    a third of a second of every command's start-up. :meth:`to_pandas` gives the table
+    :func:`musclefit.solve_motion` returns (built the same way as before).
+    """
+
+    __slots__ = ("time", "status", "names", "block", "note", "implausible", "extra", "_index")
+
+    def __init__(self, *, time, status, names, block, note, implausible, extra):
+        self.time = np.asarray(time, dtype=float)
+        self.status = list(status)
+        self.names = list(names)
+        self.block = block
+        self.note = list(note)
+        self.implausible = np.asarray(implausible, dtype=float)
+        self.extra = dict(extra)
+        self._index = {c: j for j, c in enumerate(self.names)}
+
+    def __len__(self) -> int:
+        return len(self.status)
+
+    @property
+    def columns(self) -> list[str]:
+        return ["time", "status", *self.names, "note", "implausible", *self.extra]
+
+    def column(self, name: str) -> np.ndarray:
+        """One column as an array (text columns as object arrays)."""
+        if name in self._index:
+            return self.block[:, self._index[name]]
+        if name in ("status", "note"):
+            return np.array(getattr(self, name), dtype=object)
+        if name in ("time", "implausible"):
+            return getattr(self, name)
+        return np.asarray(self.extra[name])
+
+    def numbers(self, names) -> np.ndarray:
+        """The columns ``names`` as one (rows, len(names)) float array."""
+        idx = [self._index.get(c) for c in names]
+        if all(j is not None for j in idx):
+            return self.block[:, idx]
+        return np.column_stack([self.column(c).astype(float) for c in names]) if names else \
+            np.zeros((len(self), 0))
+
+    def to_pandas(self):
+        import pandas as pd
+
+        t = pd.DataFrame(self.block, columns=self.names)
+        t.insert(0, "status", self.status)
+        t.insert(0, "time", self.time)
+        t["note"] = self.note
+        t["implausible"] = self.implausible
+        for c, a in self.extra.items():
+            t[c] = a
+        return t
+
+
 def _numeric_columns(table) -> list[str]:
     return [c for c in table.columns if c != "time" and c not in TEXT_COLUMNS]
 
@@ -261,8 +343,8 @@ def _numeric_columns(table) -> list[str]:
 class ResultsWriter:
     """Writes a results file chunk by chunk, so that memory does not grow with the frames.
 
-    ``append(table)`` adds rows (the chunk's pandas table, every chunk with the same
-    columns); ``finish(metadata)`` completes the file at ``path`` (or, ``partial=True``, at
+    ``append(table)`` adds rows (the chunk's pandas table or :class:`ResultRows`, every
+    chunk with the same columns; CSV is written from ResultRows without pandas); ``finish(metadata)`` completes the file at ``path`` (or, ``partial=True``, at
     the partial path given) with its sidecar or, for Parquet, its footer metadata; until
     then the rows are in a temporary file ``.NAME.tmpPID`` beside it (removed by
     :meth:`abandon`, by ``close`` without finishing, or by the next run if this process
@@ -290,9 +372,12 @@ class ResultsWriter:
 
     # -- rows
     def append(self, table) -> None:
-        """Add the rows of ``table`` (a chunk of a results table)."""
+        """Add the rows of ``table`` (a chunk of a results table: pandas, or
+        :class:`ResultRows`, which CSV writes without pandas)."""
         import pyarrow as pa
 
+        if isinstance(table, ResultRows) and (self.ext != ".csv" or len(table) == 0):
+            table = table.to_pandas()
         if len(table) == 0:
             if self._template is None:
                 self._template = table  # the columns and types of an empty table, for Parquet
@@ -308,7 +393,9 @@ class ResultsWriter:
                 if self._fh is None:
                     self._fh = open(self._tmp, "wb")
                 num = _numeric_columns(table)
-                for start in range(0, len(table), CSV_BLOCK):
+                if isinstance(table, ResultRows):
+                    self._append_csv_rows(table, num)
+                for start in range(0, len(table) if not isinstance(table, ResultRows) else 0, CSV_BLOCK):
                     t = table.iloc[start:start + CSV_BLOCK].copy()
                     t[num] = round_significant(t[num].to_numpy(dtype=float), DIGITS)
                     pacsv.write_csv(pa.Table.from_pandas(t, preserve_index=False), self._fh,
@@ -329,6 +416,21 @@ class ResultsWriter:
             raise MusclefitError(f"{self.path}: could not write the results ({e.strerror or e}); nothing was "
                                  "replaced") from None
         self.rows += len(table)
+
+    def _append_csv_rows(self, rows: ResultRows, num: list) -> None:
+        """CSV from :class:`ResultRows`: the same cells as through pandas (numbers rounded
+        to DIGITS significant digits, text quoted where needed)."""
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+
+        values = round_significant(rows.numbers(num), DIGITS)
+        pos = {c: j for j, c in enumerate(num)}
+        for start in range(0, len(rows), CSV_BLOCK):
+            sl = slice(start, start + CSV_BLOCK)
+            cols = [_float_array(rows.time[sl]) if c == "time" else _string_array(getattr(rows, c)[sl])
+                    if c in TEXT_COLUMNS else _float_array(values[sl, pos[c]]) for c in rows.columns]
+            pacsv.write_csv(pa.Table.from_arrays(cols, names=rows.columns), self._fh,
+                            pacsv.WriteOptions(quoting_style="needed", include_header=self.rows == 0 and start == 0))
 
     def _append_sto(self, table) -> None:
         solved = table["status"].isin(SOLVED).to_numpy()
@@ -553,6 +655,9 @@ def read_results(path) -> Results:
 
 
 # --------------------------------------------------------------------------- summary
+_SUMMARY_MAX = {"gh": "gh.magnitude", "stab": "gh.stability", "res_f": "residual.force", "res_m": "residual.moment"}
+
+
 class SummaryStats:
     """What the summary of a run says, accumulated chunk by chunk (:meth:`update`), so a
     streamed run needs no table in memory: counts, each group's peak force, the passive
@@ -571,25 +676,31 @@ class SummaryStats:
         self.bad_times: list[float] = []
 
     def update(self, t) -> "SummaryStats":
+        """Count the rows of ``t`` (a pandas results table or :class:`ResultRows`)."""
+        if isinstance(t, ResultRows):
+            col, cols = t.column, set(t.columns)
+        else:
+            col, cols = (lambda c: t[c].to_numpy()), set(t.columns)
         self.n += len(t)
-        s = t["status"]
+        s = np.asarray(col("status"), dtype=object)
         for k in STATUS:
             self.counts[k] += int((s == k).sum())
-        ok = s.isin(SOLVED).to_numpy()
+        ok = np.isin(s, list(SOLVED))
         if ok.any():
-            for g, cols in self.groups.items():
-                f = t.loc[ok, cols].to_numpy(dtype=float)
+            for g, names in self.groups.items():
+                f = np.column_stack([np.asarray(col(c), dtype=float)[ok] for c in names])
                 self.peak[g] = max(self.peak[g], float(f.sum(axis=1).max()))
                 self.total[g] += float(f.sum())
-                if f"passive.{g}" in t.columns:
+                if f"passive.{g}" in cols:
                     self.has_passive = True
-                    self.passive[g] += float(t.loc[ok, f"passive.{g}"].sum())
-            self.gh = max(self.gh, float(t.loc[ok, "gh.magnitude"].max()))
-            self.stab = max(self.stab, float(t.loc[ok, "gh.stability"].max()))
-            self.res_f = max(self.res_f, float(t.loc[ok, "residual.force"].max()))
-            self.res_m = max(self.res_m, float(t.loc[ok, "residual.moment"].max()))
+                    self.passive[g] += float(np.nansum(np.asarray(col(f"passive.{g}"), dtype=float)[ok]))
+            # (as pandas' max: NaN skipped, NaN if all are)
+            for a in ("gh", "stab", "res_f", "res_m"):
+                v = np.asarray(col(_SUMMARY_MAX[a]), dtype=float)[ok]
+                v = v[~np.isnan(v)]
+                setattr(self, a, max(getattr(self, a), float(v.max()) if v.size else float("nan")))
         if len(self.bad_times) < 10:
-            self.bad_times += [float(x) for x in t["time"].to_numpy()[~ok][:10 - len(self.bad_times)]]
+            self.bad_times += [float(x) for x in np.asarray(col("time"), dtype=float)[~ok][:10 - len(self.bad_times)]]
         return self
 
     @property

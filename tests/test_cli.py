@@ -188,10 +188,11 @@ def test_summary_says_what_the_times_include(tmp_path, short_motion):
     assert total > solve > 0
 
 
-def test_solve_does_not_import_cvxpy(tmp_path):
+def test_solve_imports_neither_pandas_nor_cvxpy(tmp_path):
     """Start-up is part of what a user times: a `musclefit solve` of a CSV motion with
     infeasible frames (seed 001's weak set at 2 kg: the fallback is configured, the gap and
-    the diagnosis run) does not import cvxpy (1.4 s) unless a fallback is used."""
+    the diagnosis run) to a CSV imports neither pandas (0.35 s: the rows are written from
+    numpy) nor cvxpy (1.4 s, unless a fallback is used)."""
     mo = read_motion(REPO / "datasets" / "motion" / "seth2019" / "FLX21.csv")[100:130:3]
     f = tmp_path / "m.csv"
     write_motion_csv(mo, f)
@@ -199,9 +200,9 @@ def test_solve_does_not_import_cvxpy(tmp_path):
             "'--model', 'das4_shoulder_barrientos2005', '--accept-unsolved']\n"
             "try:\n    runpy.run_module('musclefit.cli', run_name='__main__')\n"
             "except SystemExit as e:\n    assert not e.code, e.code\n"
-            "print('cvxpy' in sys.modules)")
+            "print(sorted(m for m in ('pandas', 'cvxpy') if m in sys.modules))")
     r = subprocess.run([sys.executable, "-c", code, str(f), str(tmp_path / "r.csv")], capture_output=True,
                        text=True)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "infeasible: 0" not in r.stdout, r.stdout     # the infeasible path ran
-    assert r.stdout.strip().splitlines()[-1] == "False", r.stdout
+    assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout

@@ -116,3 +116,35 @@ def test_a_dead_writers_sto_body_is_cleaned(model, motion, tmp_path):
         s.write_text("half")
     pipeline.solve_motion_to_file(model, motion[:3], tmp_path / "r.sto")
     assert not any(s.exists() for s in stale) and read_results(tmp_path / "r.sto").n_frames == 3
+
+
+def test_rows_without_pandas_write_the_same_csv_and_summary(tmp_path):
+    """The streamed CSV is written from numpy rows (ResultRows) without pandas; the same
+    rows through the pandas table give the same bytes and the same summary, on a run with
+    infeasible frames (empty cells, notes with commas and semicolons) and the passive columns."""
+    from musclefit.results import ResultRows, ResultsWriter, SummaryStats
+
+    weak = musclefit.load_model("das4_shoulder_barrientos2005")
+    mo = read_motion(REPO / "datasets" / "motion" / "seth2019" / "FLX21.csv")[80:200:6]
+    chunks = []
+    pipeline.run_motion(weak, mo, chunks.append, passive=True, raw_rows=True)
+    assert all(isinstance(c, ResultRows) for c in chunks)
+    status = np.concatenate([c.status for c in chunks])
+    assert {"optimal", "infeasible"} <= set(status)
+    paths = []
+    stats = []
+    for how in ("rows", "pandas"):
+        p = tmp_path / f"{how}.csv"
+        s = SummaryStats(weak)
+        with ResultsWriter(p) as w:
+            for c in chunks:
+                t = c if how == "rows" else c.to_pandas()
+                w.append(t)
+                s.update(t)
+            w.finish({"how": how})
+        paths.append(p)
+        stats.append(s)
+    assert paths[0].read_bytes() == paths[1].read_bytes()
+    assert stats[0].lines({}) == stats[1].lines({})
+    back = read_results(paths[0]).table
+    assert any("," in n for n in back["note"].dropna()) and back["force.delt_scap_1"].isna().any()
