@@ -127,7 +127,7 @@ def test_infeasible_frames_are_handed_back_and_confirmed(model):
     np.testing.assert_allclose(rs[0].x, sols[0].x, atol=0)
 
 
-@pytest.mark.parametrize("criterion,backend", [("minmax", "daqp"), ("activation2", "clarabel")])
+@pytest.mark.parametrize("criterion,backend", [("minmax", "clarabel"), ("activation2", "clarabel")])
 def test_solve_many_per_frame_backends_match_solve(model, abd, criterion, backend):
     """Kinds and backends without a batched path: every frame through the per-frame Solver,
     warm-started from the previous frame, as solve() gives it."""
@@ -372,3 +372,24 @@ def test_an_infeasibility_claim_is_confirmed_not_solved_again(model, monkeypatch
     sols = list(solve_many(batch, "activation2", "daqp"))
     assert sols[0].status == "optimal" and sols[0].backend == "clarabel"
     assert "claimed infeasible, but least-squares gap" in sols[0].fallback_note
+
+
+def test_batched_minmax_equals_the_per_frame_path(model, abd):
+    """min-max batched on DAQP (stage 1 on one warm-started HiGHS in the scaled variables,
+    stage 2 with the caps) finds the per-frame path's t* and forces."""
+    from musclefit.optim.solve import Solver
+
+    _, asm = abd
+    batch = ProblemBatch.from_assembled(asm, model.pcsa * 1e-4)
+    sols = list(solve_many(batch, "minmax", "daqp"))
+    assert all(s.extras.get("batched") and s.status == "optimal" for s in sols)
+    solver = Solver(batch.problem(0), "minmax", "daqp")
+    prev = None
+    for j, s in enumerate(sols):
+        ref = solver.solve(batch.problem(j), warm=prev)
+        prev = ref
+        assert s.extras["t_star"] == pytest.approx(ref.extras["t_star"], rel=1e-10)
+        # the largest activation is t* (1 + 1e-3) at most, as the criterion says (to rounding)
+        assert np.max(s.activations) <= s.extras["t_star"] * (1 + 1e-3) * (1 + 1e-12) + 1e-9
+        np.testing.assert_allclose(s.x, ref.x, atol=1e-4)
+        assert s.objective == pytest.approx(ref.objective, rel=1e-7)

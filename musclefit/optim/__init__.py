@@ -36,7 +36,7 @@ cone=None, cone_idx=None, names=None, eq_names=None, reserves=None, reserve_weig
 ``backends() -> list[dict]``, ``register_backend(info, module=None)``
     name, installed, criteria (derived from the kinds it declares), cone handling, extra
     (what to install) of each backend: ``clarabel``, ``osqp`` (cvxpy), ``ipopt``
-    (CasADi), ``daqp`` (fast reduced QP path, batched for the QP and cubed kinds, the cube
+    (CasADi), ``daqp`` (fast reduced QP path, batched for every kind, the cube
     by SQP; HiGHS for the LP stage of minmax), ``osqp_direct``. The protocol is in :mod:`musclefit.optim.backends`.
 ``choose_backend(criterion, *, exact_cones=False) -> str``
     What ``backend="auto"`` means, everywhere: daqp for every kind (the cubed criterion

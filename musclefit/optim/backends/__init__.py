@@ -28,7 +28,7 @@ name            library                      kinds                   cone       
 clarabel        cvxpy + Clarabel             QP, LP+QP, SOCP         exact (SOC)         no
 osqp            cvxpy + OSQP                 QP (*)                  inscribed polygon   no
 ipopt           CasADi nlpsol + IPOPT        QP, LP+QP, SOCP         smooth (+)          no
-daqp            DAQP on the reduced problem  QP, LP+QP (HiGHS LP),   inscribed polygon   QP, SOCP
+daqp            DAQP on the reduced problem  QP, LP+QP (HiGHS LP),   inscribed polygon   all kinds
                                              SOCP (SQP on DAQP)
 osqp_direct     osqp.OSQP + update()         QP                      inscribed polygon   no
 ==============  ===========================  ======================  ==================  =========

@@ -41,11 +41,13 @@ frame with the set-up, against Clarabel's 17 ms; its optimum is lower than Clara
 every frame compared (Clarabel's interior point stops 1e-8..3e-6 short on this flat
 objective, and ends some frames "optimal_inaccurate").
 
-Batched (:func:`solve_many`, reached through :func:`musclefit.optim.solve_many`): for the
-QP kind the reduction of a chunk of frames is done in stacked numpy operations, block by
+Batched (:func:`solve_many`, reached through :func:`musclefit.optim.solve_many`): for every
+kind the reduction of a chunk of frames is done in stacked numpy operations, block by
 block (:data:`BLOCK` frames), and the frame loop only updates and solves one
-``daqp.Model`` (for the cubed criterion: the SQP's steps); min-max is declined
-(per-frame path).
+``daqp.Model`` (for the cubed criterion: the SQP's steps; for min-max: first its LP stage
+on one warm-started HiGHS, :class:`MinmaxLP`). Measured on ABD01's 1,091 frames, min-max:
+1.3 ms a frame batched against 1.8 ms per frame, the same t* to 1e-13 and forces to 1e-6 N;
+the LP is most of it.
 """
 from __future__ import annotations
 
@@ -58,7 +60,7 @@ import daqp
 import numpy as np
 
 from musclefit.optim.backends import RawBatch, RawResult, polygon_rows
-from musclefit.optim.criteria import CONE, MINMAX_ABS_SLACK, MINMAX_REL_SLACK, QP
+from musclefit.optim.criteria import CONE, LP_QP, MINMAX_ABS_SLACK, MINMAX_REL_SLACK, QP
 
 #: DAQP exitflag -> musclefit status.
 STATUS = {1: "optimal", 2: "failed",  # 2: optimal only after softening constraints
@@ -76,6 +78,7 @@ HIGHS_STATUS = {"kOptimal": "optimal", "kInfeasible": "infeasible",
                     "kHighsInterrupt")}}
 
 _ACTIVE, _LOWER, _EQ = 1, 2, 5   # DAQP sense bits
+_LP_FAILED = -100                # solve_many's flag of a min-max frame whose LP stage failed
 _LAPACK = None
 
 
@@ -293,6 +296,57 @@ def _quiet_highs(highspy):
     return h
 
 
+class MinmaxLP:
+    """Stage 1 of min-max, ``min t  s.t.  e_i y_i - f_i <= t`` and the reduced rows, in one
+    HiGHS instance re-used frame after frame.
+
+    Row-wise matrix: the dense reduced rows, then one row ``e_i y_i - t`` per muscle
+    (pattern fixed per size, values per frame). ``basis``: the previous frame's simplex
+    basis (warm start; a cold solve takes ~170 simplex iterations, a warm one 0-5).
+    """
+
+    def __init__(self):
+        import highspy
+
+        self.highs = _quiet_highs(highspy)
+        # t* must be accurate to well below the stage-2 slack (1e-3 relative).
+        self.highs.setOptionValue("primal_feasibility_tolerance", 1e-10)
+        self.highs.setOptionValue("dual_feasibility_tolerance", 1e-10)
+        # presolve off: on these small dense LPs it costs more than it saves (4.2 vs
+        # 2.9 ms cold, measured) and it would discard the warm-start basis
+        self.highs.setOptionValue("presolve", "off")
+        self._shape = None
+
+    def solve(self, rows, lo, hi, e, f, clo, chi, basis=None):
+        """Returns ``(status, t*, HiGHS's word, basis)`` (``t*`` and basis None unless optimal)."""
+        nr, nO = rows.shape
+        k = e.size
+        if self._shape != (nr, nO, k):
+            self._shape = (nr, nO, k)
+            self._ptr = np.concatenate([np.arange(0, nr * nO, nO), nr * nO + 2 * np.arange(k + 1)]).astype(np.int32)
+            self._idx = np.concatenate([np.tile(np.arange(nO), nr),
+                                        np.stack([np.arange(k), np.full(k, nO)], 1).ravel()]).astype(np.int32)
+            self._cost = np.zeros(nO + 1)
+            self._cost[-1] = 1.0
+            self._int = np.zeros(nO + 1, dtype=np.int32)   # all continuous
+            self._minus = -np.ones(k)
+            self._ninf = np.full(k, -np.inf)
+        val = np.concatenate([rows.ravel(), np.stack([e, self._minus], 1).ravel()])
+        rlo = np.concatenate([lo, self._ninf])
+        rhi = np.concatenate([hi, f])
+        H = self.highs
+        H.clearModel()
+        H.passModel(nO + 1, nr + k, val.size, 2, 1, 0.0, self._cost, np.append(clo, -np.inf), np.append(chi, np.inf),
+                    rlo, rhi, self._ptr, self._idx, val, self._int)
+        if basis is not None:
+            H.setBasis(basis)
+        H.run()
+        ms = H.getModelStatus()
+        st = HIGHS_STATUS.get(ms.name, "failed")
+        t = float(H.getSolution().col_value[-1]) if st == "optimal" else None
+        return st, t, H.modelStatusToString(ms), (H.getBasis() if st == "optimal" else None)
+
+
 class DaqpCompiled:
     """A ``daqp.Model`` set up once per structure; each frame ``update()`` + ``solve()``.
 
@@ -305,23 +359,15 @@ class DaqpCompiled:
         opts.update(options or {})
         self.red = red = Reduced(std, int(opts.pop("n_facets", 32)))
         self.criterion = criterion
-        self.highs = None
+        self.highs = self.lp = None
         if std.two_stage:
             if std.z_idx.size:
                 raise ValueError("daqp backend: minmax with reserves is not supported")
-            import highspy
-            self.highs = _quiet_highs(highspy)
-            # t* must be accurate to well below the stage-2 slack (1e-3 relative).
-            self.highs.setOptionValue("primal_feasibility_tolerance", 1e-10)
-            self.highs.setOptionValue("dual_feasibility_tolerance", 1e-10)
-            # presolve off: on these small dense LPs it costs more than it saves (4.2 vs
-            # 2.9 ms cold, measured) and it would discard the warm-start basis
-            self.highs.setOptionValue("presolve", "off")
-            self._hs = highspy
+            self.lp = MinmaxLP()
+            self.highs = self.lp.highs
         self.cubic = std.power == 3
         if self.cubic and std.z_idx.size:
             raise ValueError("daqp backend: the cubed criterion with reserves is not supported")
-        self._lp_idx = None
         self.sense0 = np.zeros(red.nO + red.nrows, dtype=np.int32)
         self.sense0[red.nO: red.nO + red.neq] = _EQ
         self.H = np.zeros((red.nO, red.nO))
@@ -342,42 +388,9 @@ class DaqpCompiled:
         return H, f
 
     def _stage1(self, std, rows, lo, hi, basis=None):
-        """min t s.t. e_i y_i - f_i <= t and the reduced constraints (HiGHS LP).
-
-        Row-wise matrix: the dense reduced rows, then one row ``e_i y_i - t`` per muscle
-        (pattern fixed per structure, values per frame). ``basis``: the previous
-        frame's simplex basis (warm start; a cold solve takes ~170 simplex iterations,
-        a warm one 0-5).
-        """
+        """Stage 1 of min-max on the reduced rows (:class:`MinmaxLP`)."""
         red = self.red
-        k, nO, nr = red.k, red.nO, rows.shape[0]
-        if self._lp_idx is None:
-            self._lp_ptr = np.concatenate([np.arange(0, nr * nO, nO),
-                                           nr * nO + 2 * np.arange(k + 1)]).astype(np.int32)
-            self._lp_idx = np.concatenate([np.tile(np.arange(nO), nr),
-                                           np.stack([np.arange(k), np.full(k, nO)], 1).ravel()]
-                                          ).astype(np.int32)
-            self._lp_cost = np.zeros(nO + 1)
-            self._lp_cost[-1] = 1.0
-            self._lp_int = np.zeros(nO + 1, dtype=np.int32)   # all continuous
-            self._lp_minus = -np.ones(k)
-            self._lp_ninf = np.full(k, -np.inf)
-        val = np.concatenate([rows.ravel(), np.stack([std.e, self._lp_minus], 1).ravel()])
-        rlo = np.concatenate([lo, self._lp_ninf])
-        rhi = np.concatenate([hi, std.f])
-        clo = np.append(std.lb[red.O], -np.inf)
-        chi = np.append(std.ub[red.O], np.inf)
-        H = self.highs
-        H.clearModel()
-        H.passModel(nO + 1, nr + k, val.size, 2, 1, 0.0, self._lp_cost, clo, chi, rlo, rhi,
-                    self._lp_ptr, self._lp_idx, val, self._lp_int)
-        if basis is not None:
-            H.setBasis(basis)
-        H.run()
-        ms = H.getModelStatus()
-        st = HIGHS_STATUS.get(ms.name, "failed")
-        t = float(H.getSolution().col_value[-1]) if st == "optimal" else None
-        return st, t, H.modelStatusToString(ms), (H.getBasis() if st == "optimal" else None)
+        return self.lp.solve(rows, lo, hi, std.e, std.f, std.lb[red.O], std.ub[red.O], basis)
 
     def solve(self, std, warm=None):
         t0 = time.perf_counter()
@@ -487,13 +500,19 @@ def solve_many(batch, crit, options=None, warm=None):
     same rows and bounds (its floor ``z >= d``), warm-started from the previous frame's
     activations; a frame whose SQP does not converge is handed back.
 
-    Declines (returns None) for the min-max kind (it stays on the per-frame path), muscles not first in ``x``, a cone on muscle
-    variables or more reactions than equations. Rank-deficient reaction columns and
+    Min-max (``LP+QP`` kind): per frame, stage 1 by :class:`MinmaxLP` in the scaled
+    variables (rows ``(e_i / c_i) z_i - t <= f_i``), warm-started from the previous frame's
+    basis, then the QP with the caps ``z_i <= c_i (f_i + t_b) / e_i``; an LP that is not
+    optimal hands the frame back (``"stage1: ..."``). ``extras["t_star"]`` as per frame.
+
+    Declines (returns None) for muscles not first in ``x``, a cone on muscle variables or
+    more reactions than equations. Rank-deficient reaction columns and
     non-optimal DAQP exits are handed back (``raw_status`` says why). Options: ``n_facets``
     (default 32) and DAQP settings.
     """
     cubic = crit.kind == CONE and crit.power == 3
-    if crit.kind != QP and not cubic:
+    two = crit.kind == LP_QP
+    if crit.kind != QP and not cubic and not two:
         return None
     A, b, lb, ub = batch.A, batch.b, batch.lb, batch.ub
     t0 = time.perf_counter()
@@ -515,6 +534,12 @@ def solve_many(batch, crit, options=None, warm=None):
     c = c / kappa[:, None]
     dz = d / kappa[:, None]                              # d in the scaled variables z = c y
     f = -2.0 * dz                                        # the linear term -2 d
+    if two:  # min-max's stage 1, e_i y_i - f_i <= t, in z: (e_i / c_i) z_i - f_i <= t
+        e1, f1 = crit.stage1_of(scale, passive, batch.pcsa, batch.weight_vector())
+        ez = e1 / c
+        lp, basis = MinmaxLP(), None
+        tstar = np.full(N, np.nan)
+        lp_word: dict = {}
     lbE, ubE = lb[:, k:], ub[:, k:]
     jr = np.flatnonzero(np.isfinite(lbE[0]) | np.isfinite(ubE[0]))
     nj = jr.size
@@ -607,6 +632,24 @@ def solve_many(batch, crit, options=None, warm=None):
                                                              sense0, sense, a_prev)
                 info = {"lam": lam}
                 a_prev = None if x is None else np.maximum(x - dz[g], 0.0)
+            elif two:
+                st, ts, word, basis = lp.solve(rb[i], lb_[i, k:], ub_[i, k:], ez[g], f1[g], lb_[i, :k], ub_[i, :k],
+                                               basis)
+                if st != "optimal":
+                    flags[g] = -1 if st == "infeasible" else _LP_FAILED
+                    lp_word[g] = "stage1: " + word
+                    times[g] = clock() - t2
+                    sense = sense0
+                    continue
+                tstar[g] = ts
+                tb = ts + abs(ts) * MINMAX_REL_SLACK + MINMAX_ABS_SLACK
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    cap = np.where(e1[g] > 0, c[g] * (f1[g] + tb) / e1[g], np.inf)
+                bu2 = ub_[i].copy()
+                np.minimum(bu2[:k], cap, out=bu2[:k])
+                update(f=f[g], A=rb[i], bupper=bu2, blower=lb_[i], sense=sense)
+                x, _, flag, info = solve()
+                iters[g] = info.get("iterations", 0)
             else:
                 update(f=f[g], A=rb[i], bupper=ub_[i], blower=lb_[i], sense=sense)
                 x, _, flag, info = solve()
@@ -641,5 +684,10 @@ def solve_many(batch, crit, options=None, warm=None):
     if cubic:
         raw_status[optimal] = [f"daqp exitflag 1 (SQP, {int(n)} steps)" for n in steps[optimal]]
     extras = [{"daqp_sense": act[g]} if optimal[g] else {} for g in range(N)]
+    if two:
+        for g, word in lp_word.items():
+            raw_status[g] = word
+        for g in np.flatnonzero(optimal):
+            extras[g]["t_star"] = float(tstar[g])
     setup = time.perf_counter() - t0 - loop
     return RawBatch(status, x_out, iters, times, raw_status, setup, extras)
