@@ -200,9 +200,10 @@ def render(res: dict) -> str:
                  "(warm start from the previous frame, front-door checks included); backend own = the time the "
                  "backend reports for itself inside that (no problem check, no verification of the answer); "
                  "problem = `problem_of`; compile = `make_solver`. 'daqp-batch' rows: the batched fast path that "
-                 "`solve_motion` takes with daqp and a quadratic criterion (`musclefit.optim.batch.solve_batch` on the "
-                 "whole trial): solve = that frame's DAQP update + solve plus the batched set-up divided by the "
-                 "frames; backend own = the DAQP update + solve alone; compile = the batched set-up of all frames; "
+                 "`solve_motion` takes with daqp (`musclefit.optim.solve_many` on the whole trial; every criterion: "
+                 "activation3 as an SQP, minmax with its HiGHS LP stage): solve = that frame's DAQP update + solve "
+                 "(and LP) plus the batched set-up divided by the frames; backend own = the frame's update + solve "
+                 "alone; compile = the batched set-up of all frames; "
                  "'fallback frames' = frames it hands back to the per-frame path.\n")
         rows = []
         for key, c in e["combos"].items():

@@ -183,7 +183,7 @@ def slsqp(asm, runs, pcsa, ftol=1e-10, maxiter=500):
 
 
 def batch_fast_path(asm, pcsa, criterion):
-    """The batched fast path ``solve_motion`` takes with daqp and a quadratic criterion.
+    """The batched fast path ``solve_motion`` takes with daqp.
 
     :func:`musclefit.optim.solve_many` on a whole assembled trial
     (``ProblemBatch.from_assembled``, GH cone as DAQP's polygon) with ``backend="daqp"``
@@ -192,14 +192,14 @@ def batch_fast_path(asm, pcsa, criterion):
     the median is a per-frame cost of the whole solve step), ``backend_s`` = the DAQP
     update + solve alone. Frames the batched path hands back (``solve_many`` then solves
     them per frame) count as failed here. Returns None when this version of musclefit has
-    no batched path or the criterion is of neither the QP nor the cubed kind (the cube is
-    batched as an SQP on DAQP).
+    no batched path or the criterion is of another kind than QP, the cube (an SQP on DAQP)
+    and min-max (HiGHS, then DAQP).
     """
     try:
         from musclefit.optim import ProblemBatch, get_criterion, solve_many
     except ImportError:
         return None
-    if get_criterion(criterion).kind not in ("QP", "SOCP/power-cone"):
+    if get_criterion(criterion).kind not in ("QP", "SOCP/power-cone", "LP+QP"):
         return None
     n = asm.A.shape[0]
     t0 = time.perf_counter()

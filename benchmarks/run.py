@@ -301,7 +301,7 @@ def bench_per_frame(cfg: Config, model) -> tuple[dict, dict]:
         # the batched fast path solve_motion takes (daqp, quadratic criteria), on the whole trial
         from _bench_solvers import batch_fast_path
 
-        for crit in ("activation2", "stress2", "force2", "activation3"):
+        for crit in ("activation2", "stress2", "force2", "activation3", "minmax"):
             try:
                 r = batch_fast_path(asm, pcsa, crit)
             except Exception as exc:  # noqa: BLE001
