@@ -257,7 +257,19 @@ def _cutoff(text: str):
         raise argparse.ArgumentTypeError(f"{text!r} is not a frequency in Hz nor 'auto'") from None
 
 
-def build_parser() -> argparse.ArgumentParser:
+#: Subcommands whose parsers live in their own (larger) modules: imported only when the
+#: command is one of them, or unknown (``--help``, a typo): 0.1 s of every other command's start-up.
+_OWN_MODULE_COMMANDS = {"batch": "batch", "ik-osim": "ik_osim", "report": "report", "view": "report"}
+#: The subcommands defined in this module.
+_LIGHT_COMMANDS = {"solve", "models", "backends", "convert-model", "scale", "compile", "bench", "plot", "run"}
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser; with ``command`` (the subcommand about to run), the subcommands
+    of other modules (:data:`_OWN_MODULE_COMMANDS`) are left out unless it is one of them."""
+    def wanted(module):
+        return command is None or _OWN_MODULE_COMMANDS.get(command) == module
+
     p = argparse.ArgumentParser(
         prog="musclefit",
         description="Shoulder muscle and joint forces from measured motion (static optimisation on a "
@@ -330,9 +342,10 @@ def build_parser() -> argparse.ArgumentParser:
                                                               "a terminal either)")
     s.set_defaults(func=_cmd_solve)
 
-    from .batch import add_parser as _add_batch
+    if wanted("batch"):
+        from .batch import add_parser as _add_batch
 
-    _add_batch(sub)
+        _add_batch(sub)
 
     m = sub.add_parser("models", help="list models: mass properties, muscle parameters, element counts")
     m.add_argument("name", nargs="?", default=None, help="a model name or file (default: every shipped model)")
@@ -403,17 +416,25 @@ def build_parser() -> argparse.ArgumentParser:
     be.epilog = "Further options go to benchmarks/run.py (--out DIR, --name NAME, --no-opensim, ...)."
     be.set_defaults(func=_cmd_bench)
 
-    from .ik_osim import add_parser as _add_ik_osim
+    if wanted("ik_osim"):
+        from .ik_osim import add_parser as _add_ik_osim
 
-    _add_ik_osim(sub)
-    from .report import add_parsers as _report_parsers
+        _add_ik_osim(sub)
+    if wanted("report"):
+        from .report import add_parsers as _report_parsers
 
-    _report_parsers(sub)
+        _report_parsers(sub)
     return p
 
 
+def _command_of(argv) -> str | None:
+    """The subcommand word of ``argv`` if it names one of the light commands, else None."""
+    words = [a for a in (sys.argv[1:] if argv is None else argv) if not a.startswith("-")]
+    return words[0] if words and (words[0] in _LIGHT_COMMANDS or words[0] in _OWN_MODULE_COMMANDS) else None
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    parser = build_parser(_command_of(argv))
     args, extra = parser.parse_known_args(argv)
     if extra and getattr(args, "command", None) != "bench":
         parser.error(f"unrecognized arguments: {' '.join(extra)}")

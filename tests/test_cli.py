@@ -206,3 +206,21 @@ def test_solve_imports_neither_pandas_nor_cvxpy(tmp_path):
     assert r.returncode == 0, r.stderr[-2000:]
     assert "infeasible: 0" not in r.stdout, r.stdout     # the infeasible path ran
     assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout
+
+
+def test_a_command_builds_only_its_own_parser_and_the_same_one():
+    """`musclefit solve ...` builds the parser without the batch, IK and report modules'
+    subcommands (0.1 s of start-up); every command's parser is the same either way, and
+    the two command lists together are every subcommand."""
+    def subs(p):
+        return next(a for a in p._actions if a.__class__.__name__ == "_SubParsersAction").choices
+
+    full = subs(cli.build_parser())
+    assert set(full) == cli._LIGHT_COMMANDS | set(cli._OWN_MODULE_COMMANDS)
+    for name in full:
+        part = subs(cli.build_parser(name))
+        assert name in part
+        assert part[name].format_help() == full[name].format_help()
+    assert "batch" not in subs(cli.build_parser("solve"))
+    assert cli._command_of(["solve", "x.csv", "-q"]) == "solve" and cli._command_of(["--version"]) is None
+    assert cli._command_of(["slove", "x.csv"]) is None      # a typo gets the full parser's error
