@@ -13,7 +13,8 @@ Commands
 ``e2e --plan PLAN.json --out DIR [--warmup]``
     For each (backend, criterion, motion file) of the plan: ``read_motion`` -> ``solve_motion`` ->
     ``Results.to_csv``, timed from before the read to after the write (the model is
-    loaded from the cache first and timed apart).
+    loaded from the cache first and timed apart); an item's ``repeats`` passes (default 1),
+    the median one reported.
 ``scaling --length N --chunk C --backend B --criterion C --elements E --out FILE``
     A motion of N frames made by repeating the recorded ABD01 trial (time continued),
     processed chunk by chunk: Motion chunk -> ``frames_from_motion`` -> ``assemble`` ->
@@ -71,18 +72,22 @@ def cmd_e2e(a) -> dict:
             musclefit.solve_motion(model, musclefit.read_motion(f)[0:2], criterion=crit, backend=backend)
             warm = time.perf_counter() - tw
         out = out_dir / f"{Path(f).stem}_{backend}_{crit}.csv"
-        t = time.perf_counter()
-        motion = musclefit.read_motion(f)
-        t_read = time.perf_counter()
-        res = musclefit.solve_motion(model, motion, criterion=crit, backend=backend)
-        t_solve = time.perf_counter()
-        res.to_csv(out)
-        t_end = time.perf_counter()
+        passes = []
+        for _ in range(int(item.get("repeats", 1))):  # the median pass is reported
+            t = time.perf_counter()
+            motion = musclefit.read_motion(f)
+            t_read = time.perf_counter()
+            res = musclefit.solve_motion(model, motion, criterion=crit, backend=backend)
+            t_solve = time.perf_counter()
+            res.to_csv(out)
+            t_end = time.perf_counter()
+            passes.append((t_end - t, t_read - t, t_solve - t_read, t_end - t_solve))
+        total, read_s, solve_s, write_s = sorted(passes)[len(passes) // 2]
         n = motion.n_frames
         runs.append(dict(backend=backend, criterion=crit, file=Path(f).name, trial=item.get("trial"),
-                         full_trial=item.get("full_trial"), frames=n, seconds=t_end - t,
-                         read_s=t_read - t, solve_s=t_solve - t_read, write_s=t_end - t_solve,
-                         fps=n / (t_end - t), warmup_s=warm, status=dict(Counter(res.table["status"])),
+                         full_trial=item.get("full_trial"), frames=n, seconds=total,
+                         read_s=read_s, solve_s=solve_s, write_s=write_s, passes_s=[p[0] for p in passes],
+                         fps=n / total, warmup_s=warm, status=dict(Counter(res.table["status"])),
                          backends_used=res.metadata.get("backends_used"),
                          results_bytes=out.stat().st_size))
         out.unlink()

@@ -53,7 +53,9 @@ def targets(res: dict) -> list[dict]:
         if d:
             add(f"end to end, quadratic, default path (auto, activation2), {trial}", d[0]["fps"],
                 TARGETS["e2e_fps_quadratic"], "frames/s", True,
-                f"{d[0]['frames']} frames, backend used {d[0]['backends_used']}")
+                f"{d[0]['frames']} frames, backend used {d[0]['backends_used']}"
+                + (f"; median of {len(d[0]['passes_s'])} passes in one process" if len(d[0].get("passes_s", [])) > 1
+                   else ""))
     q = [r for r in e2e if r["criterion"] in QUADRATIC and r["backend"] != "auto"]
     if q:
         b = max(q, key=lambda r: r["fps"])
@@ -105,7 +107,8 @@ def targets(res: dict) -> list[dict]:
             add(f"faster than OpenSim SO per frame, the whole `musclefit solve` process, {c['trial']}",
                 o["time_per_frame_steady_s"] * c["frames"] / c["wall_s"], TARGETS["opensim_speedup_process"], "x",
                 True, f"{c['wall_s']:.2f} s for {c['frames']} frames (start-up, imports, model load, read, solve, "
-                f"write) vs OpenSim {o['time_per_frame_steady_s'] * 1e3:.1f} ms/frame steady")
+                f"write{'; median of %d processes' % len(c['walls_s']) if len(c.get('walls_s', [])) > 1 else ''}) "
+                f"vs OpenSim {o['time_per_frame_steady_s'] * 1e3:.1f} ms/frame steady")
     inf = res.get("e2e", {}).get("cli_infeasible")
     if inf and inf.get("solve_fps"):
         add(f"half-infeasible motion ({inf['trial']}, barrientos2005 + passive), solve step", inf["solve_fps"],
@@ -286,7 +289,7 @@ def render(res: dict) -> str:
                             [[f"`{c['command']}`", c["trial"], c["frames"], _f(c["wall_s"]), _f(c["fps"], "{:.0f}"),
                               c["exit_status"]] for c in e2e["cli"]]) + "\n")
             L.append("The whole `musclefit solve` process: Python start, imports, model load from the cache, "
-                     "solve, write.\n")
+                     "solve, write; the median of the processes run (`walls_s` in latest.json).\n")
 
     os_ = res.get("opensim", {})
     L.append("## OpenSim 4.6 StaticOptimization (different model)\n")

@@ -72,6 +72,7 @@ class Config:
             self.e2e_trials = ("ABD01",)
             self.e2e_default_frames = 5
             self.e2e_warmup = False
+            self.e2e_repeats = 1
             self.cold_builds, self.cached_builds = 1, 1
             self.cvxpy_frames = (1, 3)
             self.slsqp_frames = (1, 2)
@@ -94,6 +95,7 @@ class Config:
             self.e2e_trials = ("ABD01", "ABD21")
             self.e2e_default_frames = None    # the whole trial
             self.e2e_warmup = True
+            self.e2e_repeats = 5     # the default path's and the command line's runs: median of 5
             self.cold_builds, self.cached_builds = 2, 3
             self.cvxpy_frames = (4, 20)
             self.slsqp_frames = (2, 4)
@@ -423,7 +425,7 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
     # the default path (auto backend, activation2), one process per trial: its peak memory
     # is the memory of that trial
     nd = cfg.e2e_default_frames
-    default = [[[dict(backend="auto", criterion="activation2", trial=t, full_trial=nd is None,
+    default = [[[dict(backend="auto", criterion="activation2", trial=t, full_trial=nd is None, repeats=cfg.e2e_repeats,
                       file=file_of(t, nd or motions[t].n_frames))]] for t in cfg.e2e_trials]
     for g in default + groups:
         plan = [item for p in g for item in p]
@@ -449,12 +451,18 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
     for t in cfg.e2e_trials:
         f = file_of(t, nd or motions[t].n_frames)
         res_file = tmp / f"cli_{t}.csv"
-        cmd = [sys.executable, "-m", "musclefit.cli", "solve", f, "-o", str(res_file), "-q", "--accept-unsolved"]
-        t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=single_thread_env())
-        wall = time.perf_counter() - t0
+        cmd = [sys.executable, "-m", "musclefit.cli", "solve", f, "-o", str(res_file), "-q", "--accept-unsolved",
+               "--force"]
+        walls = []
+        for _ in range(cfg.e2e_repeats):  # fresh processes; the median is reported
+            t0 = time.perf_counter()
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=single_thread_env())
+            walls.append(time.perf_counter() - t0)
+            if proc.returncode != 0:
+                break
+        wall = sorted(walls)[len(walls) // 2]
         n = nd or motions[t].n_frames
-        out["cli"].append(dict(trial=t, frames=n, wall_s=wall, fps=n / wall, exit_status=proc.returncode,
+        out["cli"].append(dict(trial=t, frames=n, wall_s=wall, walls_s=walls, fps=n / wall, exit_status=proc.returncode,
                                command="musclefit solve " + Path(f).name + " -o results.csv -q --accept-unsolved"))
         log(f"CLI musclefit solve {t}: {wall:.2f} s for {n} frames ({n / wall:.0f} frames/s incl. start-up), "
             f"exit {proc.returncode}")
