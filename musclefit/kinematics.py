@@ -36,7 +36,9 @@ def isb_axes(model) -> dict[str, np.ndarray]:
     q = model.reference_coordinates()
     R = dict(zip(("clavicle", "scapula", "humerus"), model.orientations(q)))
     R["thorax"] = np.eye(3)
-    o = model.evaluate(q)["origins"]
+    # the joint centres from the small frame_data function (the geometry function is most of
+    # the model's cache file, and a run on the compiled geometry need not read it)
+    o = np.array(model.functions["frame_data"](**model._posture_args(q))["centres"])
     org = {"thorax": np.zeros(3), "clavicle": o[:, 0], "scapula": o[:, 1], "humerus": o[:, 2]}
 
     def lm(name):  # landmark in the thorax frame at the reference posture

@@ -631,3 +631,33 @@ def test_a_damaged_default_library_falls_back_to_the_interpreted_geometry(das4_c
     """The full DAS4 library (1.4 MB): a truncated copy gave a bus error before the check."""
     bad = library_campaign(*das4_compiled, tmp_path)
     assert not bad, "\n".join(bad)
+
+
+def test_the_geometry_function_is_read_from_the_cache_only_when_asked_for(tmp_path):
+    """A cached build leaves the large ``geometry`` function packed until first use (a run
+    on the compiled geometry never needs it); unpacked, it gives the fresh build's numbers;
+    bytes CasADi then refuses are rebuilt with one warning, not a crash mid-run."""
+    from musclefit.model.shoulder import ModelFunctions
+
+    model = write_model(tmp_path / "small.toml", SMALL)
+    fresh = load(model, compiled=False)
+    q = fresh.reference_coordinates()
+    L_fresh = fresh.muscle_lengths(q)
+    cached = load(model, compiled=False)
+    assert cached.build_time < fresh.build_time
+    assert not dict.__contains__(cached.functions, "geometry")        # still packed
+    R = cached.orientations(q)
+    from musclefit.kinematics import isb_axes
+
+    _ = cached.functions["frame_data"], R, isb_axes(cached)             # nor do the ISB axes
+    assert not dict.__contains__(cached.functions, "geometry")
+    np.testing.assert_array_equal(cached.muscle_lengths(q), L_fresh)    # unpacked on first use
+    assert dict.__contains__(cached.functions, "geometry")
+
+    def refused():
+        raise RuntimeError("Deserialization error")
+    f = ModelFunctions({"orientations": fresh.functions["orientations"]}, {"geometry": refused},
+                       rebuild=lambda: {"geometry": fresh.functions["geometry"]})
+    with pytest.warns(UserWarning, match="'geometry' could not be read .*rebuilt"):
+        g = f["geometry"]
+    assert g is fresh.functions["geometry"] and f["geometry"] is g

@@ -139,7 +139,8 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, elements: str =
         data, reason = folder.read(entry, {"kind": "functions", "key": key})
         if data is not None:
             try:
-                funcs = ModelFunctions(_cache.deserialise_functions(data, names))
+                eager, lazy = _cache.deserialise_functions(data, names, lazy=("geometry",))
+                funcs = ModelFunctions(eager, lazy, rebuild=lambda: build_functions(spec, muscles, cylinder_method))
             except Exception as e:  # checked bytes CasADi still refuses (a CasADi bug): never use them
                 folder.discard(entry)
                 reason = f"CasADi cannot read it: {_last_line(e)}"
@@ -153,7 +154,7 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, elements: str =
             if folder.store(entry, lambda: _cache.serialise_functions(funcs, names), fields):
                 folder.prune(current=key, protected=_default_model_keys())
     if compiled is not False:
-        fast = _compiled_geometry(folder, spec, path, label, key, funcs["geometry"], len(muscles),
+        fast = _compiled_geometry(folder, spec, path, label, key, lambda: funcs["geometry"], len(muscles),
                                   build=bool(compiled),
                                   background=(compiled is None and cache and cylinder_method == "exact"
                                               and specific_tension is None, elements))
@@ -223,6 +224,8 @@ def _compiled_geometry(folder, spec, path: Path, label: str, key: str, geometry,
                        background=(False, "all")):
     """The compiled geometry of this model build, ``(casadi.Function, NativeGeometry)``, or None.
 
+    ``geometry``: a function giving the CasADi geometry (called only to compile it).
+
     A library in the cache is loaded only after its bytes match its manifest; a bad one is
     deleted (the interpreted geometry is used, or, when ``build``, it is compiled again).
     Without a library: compiled when ``build``, else None, and, when ``background[0]``, a
@@ -248,7 +251,7 @@ def _compiled_geometry(folder, spec, path: Path, label: str, key: str, geometry,
 
             start_background_compile(folder, lib, path, background[1], n_elements)
         return None
-    return _compile_geometry(folder, spec, path, lib, key, geometry, n_elements)
+    return _compile_geometry(folder, spec, path, lib, key, geometry(), n_elements)
 
 
 def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n_elements: int):

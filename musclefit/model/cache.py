@@ -126,12 +126,28 @@ def serialise_functions(funcs, names: Iterable[str]) -> bytes:
     return s.encode("ascii")
 
 
-def deserialise_functions(data: bytes, names: Iterable[str]) -> dict:
-    """The functions of :func:`serialise_functions`, from its (checked) bytes."""
+def deserialise_functions(data: bytes, names: Iterable[str], lazy: Iterable[str] = ()) -> tuple[dict, dict]:
+    """The functions of :func:`serialise_functions`, from its (checked) bytes: ``(funcs,
+    thunks)``, where each name in ``lazy`` (which must come after the others) is not
+    unpacked yet but given as a function that unpacks it, in order, when first called."""
     import casadi as ca
 
     des = ca.StringDeserializer(data.decode("ascii"))
-    return {n: des.unpack() for n in names}
+    names, lazy = list(names), set(lazy)
+    eager = [n for n in names if n not in lazy]
+    if names[:len(eager)] != eager:
+        raise ValueError("the lazy functions must come last")
+    funcs = {n: des.unpack() for n in eager}
+    rest = names[len(eager):]
+    done: dict = {}
+
+    def thunk(name):
+        def unpack():
+            while name not in done:
+                done[rest[len(done)]] = des.unpack()
+            return done[name]
+        return unpack
+    return funcs, {n: thunk(n) for n in rest}
 
 
 def _write_file(fh, data: bytes) -> None:

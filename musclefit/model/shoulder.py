@@ -421,11 +421,32 @@ ALL_MOVING = ("clavicle", "scapula", "humerus", "ulna", "radius", "hand")
 class ModelFunctions(dict):
     """The model's named CasADi functions; ``lengths`` and ``moment_arms`` (a Jacobian,
     larger than ``geometry`` itself) are built from ``geometry`` on first use, and
-    ``frame_data`` (:func:`build_frame_data`, small) from the model's specification."""
+    ``frame_data`` (:func:`build_frame_data`, small) from the model's specification.
+
+    ``lazy``: functions read from the cache only when first asked for (``geometry``, most
+    of the cache file: 0.1 s that a run on the compiled geometry does not need), each with
+    the function that rebuilds it should CasADi refuse the cached bytes then."""
 
     spec: ModelSpec | None = None
 
+    def __init__(self, funcs=(), lazy: dict | None = None, rebuild=None):
+        super().__init__(funcs)
+        self._lazy = dict(lazy or {})
+        self._rebuild = rebuild
+
     def __missing__(self, key):
+        if key in self._lazy:
+            unpack = self._lazy.pop(key)
+            try:
+                self[key] = unpack()
+            except Exception as e:  # checked bytes CasADi still refuses (a CasADi bug): rebuild
+                if self._rebuild is None:
+                    raise
+                import warnings
+                warnings.warn(f"musclefit: cached model function {key!r} could not be read ({e}); rebuilt",
+                              stacklevel=2)
+                self[key] = self._rebuild()[key]
+            return self[key]
         if key == "frame_data" and self.spec is not None:
             self["frame_data"] = build_frame_data(self.spec)
             return self["frame_data"]
