@@ -12,9 +12,12 @@ Writes ``<out>/<name>.json`` (every number) and ``<out>/<name>.md`` (the tables)
 What is measured (one BLAS/OpenMP thread, this process, the model loaded before the clock):
 
 - ``trials``: :func:`musclefit.ik.read_landmarks` and :func:`musclefit.ik.inverse_kinematics` on
-  shipped Seth 2019 landmark files (``datasets/sources/seth2019/markers``): wall and CPU time
-  of the fit (medians of ``--repeats`` runs; the read is timed apart), frames/s, iterations,
-  marker RMS, contact gaps, flagged frames;
+  shipped Seth 2019 landmark files (``datasets/sources/seth2019/markers``), on markers placed
+  on each trial's opening static frames (the default; :func:`musclefit.ik.choose_placement`)
+  and on the model's bony landmarks: wall and CPU time of the fit (medians of ``--repeats``
+  runs; the read and the placement are timed apart), frames/s, iterations, marker RMS,
+  contact gaps, flagged frames;
+- ``placement_all``: every shipped trial, marker RMS on bony landmarks against placed markers;
 - ``round trips``: landmarks of known postures (ABD01 through the rhythm girdle, its scapula
   on the thorax ellipsoid) with every ISB landmark and with the Seth set, noise-free and with
   2 mm Gaussian noise: posture error per bone (rotation angle), frames/s;
@@ -71,16 +74,25 @@ def angle_deg(A, B):
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-def bench_trial(model, path: Path, repeats: int) -> dict:
+def bench_trial(model, path: Path, repeats: int, placed: bool = True) -> dict:
+    """IK of a shipped trial, timed: on markers placed on its opening static frames (the
+    default of ``musclefit solve trial.trc``; the placement is timed apart) or on the model's
+    bony landmarks."""
     from musclefit import ik
 
     ik.read_landmarks(model, path)  # warm-up: the first read imports scipy and builds the ISB axes
     inp, rw, _ = timed(lambda: ik.read_landmarks(model, path), repeats)
-    ik.inverse_kinematics(model, inp.positions)  # warm-up (first-touch allocations)
+    pl, pw, _ = timed(lambda: ik.choose_placement(model, inp, "opening") if placed else None, repeats)
+    lp = None if pl is None else pl.markers
+    ik.inverse_kinematics(model, inp.positions, landmark_positions=lp)  # warm-up (first-touch allocations)
     res, wall, cpu = timed(lambda: ik.inverse_kinematics(model, inp.positions, time=inp.time, rows=inp.rows,
-                                                         source=str(path)), repeats)
+                                                         source=str(path), landmark_positions=lp), repeats)
     n = res.n_frames
-    return dict(trial=path.stem, frames=n, read_s=float(np.median(rw)), wall_s=float(np.median(wall)), cpu_s=float(np.median(cpu)),
+    return dict(trial=path.stem, markers="placed on the opening frames" if placed else "bony landmarks",
+                placement_s=float(np.median(pw)) if placed else None,
+                placement_source=None if pl is None else pl.source,
+                moved_mm=None if pl is None else {k: v * 1e3 for k, v in pl.moved_m.items()},
+                frames=n, read_s=float(np.median(rw)), wall_s=float(np.median(wall)), cpu_s=float(np.median(cpu)),
                 wall_s_all=wall, frames_per_s=n / float(np.median(wall)), frames_per_s_cpu=n / float(np.median(cpu)),
                 iterations_median=float(np.median(res.iterations)), iterations_max=int(res.iterations.max()),
                 iterations_mean=float(res.iterations.mean()), converged=int(res.converged.sum()),
@@ -140,6 +152,48 @@ def bench_long(model, n_target: int = 10000) -> dict:
                 iterations_mean=float(res.iterations.mean()), converged=int(res.converged.sum()))
 
 
+def bench_placement_all(model) -> list[dict]:
+    """Every shipped trial: marker RMS with the bony landmarks against markers placed on the
+    trial's opening static frames (the default), one fit each (not timed)."""
+    from musclefit import ik
+    from musclefit.sources import SETH_MARKERS
+
+    out = []
+    for path in sorted(SETH_MARKERS.glob("*.trc")):
+        inp = ik.read_landmarks(model, path)
+        row = dict(trial=path.stem, frames=len(inp.time))
+        pl = ik.choose_placement(model, inp, "opening")
+        row["static_frames"] = pl.source.split("opening frames ")[1]
+        for key, lp in (("bony", None), ("placed", pl.markers)):
+            r = ik.inverse_kinematics(model, inp.positions, landmark_positions=lp)
+            row[key] = dict(rms_median_mm=float(np.median(r.rms) * 1e3), rms_p95_mm=float(np.percentile(r.rms, 95) * 1e3),
+                            rms_max_mm=float(r.rms.max() * 1e3), flagged=int(r.flagged.sum()),
+                            jumps=int((r.status == "jump").sum()))
+        out.append(row)
+    return out
+
+
+def _marker_isb_angles(model, markers: dict, q: np.ndarray) -> np.ndarray:
+    """ISB angles (n, 6) deg, built as OpenSim's side is: from the model's (placed) markers at
+    its solution (scapula: AA, TS, AI; humerus: GH, EL, EM with EM = 2 ELEM - EL), in the
+    thorax frame."""
+    from musclefit import ik
+    from musclefit.kinematics import isb_axes
+    from musclefit.motion.euler import decompose
+    from musclefit.motion.frames import humerus_frame, scapula_frame
+
+    ch = ik._chain(model, markers)
+    X = ch.evaluate(ch.joint_rotations(q), jac=False)["X"]
+    P = {n: X[:, k] for k, n in enumerate(ik.FITTED_LANDMARKS)}
+    em = 2.0 * P["ELEM"] - P["EL"]
+    th = np.broadcast_to(isb_axes(model)["thorax"], (len(q), 3, 3))
+    rel = [np.einsum("nji,njk->nik", th, b.rotation) for b in (humerus_frame(P["GH"], P["EL"], em),
+                                                               scapula_frame(P["AA"], P["TS"], P["AI"]))]
+    h = decompose("YXY", rel[0])
+    h[:, 1] = -h[:, 1]
+    return np.degrees(np.column_stack([h, decompose("YXZ", rel[1])]))
+
+
 def bench_opensim(model) -> dict:
     from musclefit.crosscheck import opensim_available
     from musclefit.crosscheck._opensim_ik import side_by_side, wrap_deg
@@ -147,16 +201,25 @@ def bench_opensim(model) -> dict:
 
     if not opensim_available():
         return dict(error="`import opensim` fails in a child process (pip install -e \".[test]\")")
+    from musclefit import ik
+
+    trc = SETH_MARKERS / "ABD01.trc"
+    pl = ik.choose_placement(model, ik.read_landmarks(model, trc), "opening")
     with tempfile.TemporaryDirectory(prefix="musclefit_bench_ik_") as tmp:
-        r = side_by_side(model, SETH_MARKERS / "ABD01.trc", SETH_OSIM, tmp, shipped_mot=SETH_IK / "ABD01.mot")
+        r = side_by_side(model, trc, SETH_OSIM, tmp, shipped_mot=SETH_IK / "ABD01.mot",
+                         ik_kwargs=dict(landmark_positions=pl.markers))
     o = r["opensim"]
     n = len(r["time"])
     A = r["angles"]
+    A["markers"] = _marker_isb_angles(model, pl.markers, r["ik"].coordinates)
     angles = {}
     for j, c in enumerate(r["columns"]):
+        dm = np.abs(wrap_deg(A["markers"][:, j] - A["opensim"][:, j]))
         d = np.abs(wrap_deg(A["musclefit"][:, j] - A["opensim"][:, j]))
         f = np.abs(wrap_deg(A["file"][:, j] - A["opensim"][:, j]))
-        angles[c] = dict(median_abs_diff_deg=float(np.median(d)), p95_abs_diff_deg=float(np.percentile(d, 95)),
+        angles[c] = dict(markers_median_abs_diff_deg=float(np.median(dm)),
+                         markers_p95_abs_diff_deg=float(np.percentile(dm, 95)),
+                         median_abs_diff_deg=float(np.median(d)), p95_abs_diff_deg=float(np.percentile(d, 95)),
                          max_abs_diff_deg=float(d.max()), file_vs_opensim_median_deg=float(np.median(f)),
                          musclefit_vs_shipped_median_deg=float(np.median(np.abs(wrap_deg(A["musclefit"][:, j]
                                                                                          - A["shipped"][:, j])))),
@@ -170,6 +233,7 @@ def bench_opensim(model) -> dict:
                 musclefit_wall_s=r["ik"].wall_time_s, musclefit_frames_per_s=n / r["ik"].wall_time_s,
                 speedup=o["wall_time_s"] / r["ik"].wall_time_s, opensim_constraint_error_m=o["constraint_error"],
                 tracked=o["tracked"], moving_markers=r["moving_markers"], rms=rms, angles=angles,
+                placement=pl.source,
                 sample_frames={str(i): dict(opensim=A["opensim"][i].tolist(), musclefit=A["musclefit"][i].tolist())
                                for i in (0, 300, 500, 700, 1000) if i < n})
 
@@ -183,20 +247,42 @@ def markdown(res: dict) -> str:
          f"{m['threads']}. Model {res['model']}. Medians of {res['repeats']} runs; generated by "
          "`python benchmarks/bench_ik.py`; numbers are measured, never typed in.", "",
          f"## Shipped trials (target: {TARGET_FPS:.0f} frames/s on one core)", "",
-         "| trial | frames | fit [s] wall / CPU | frames/s wall / CPU | iterations median / max | marker RMS "
-         "median / 95 % / max [mm] | contact gap max [m] | flagged (of them jumps) | read [s] |",
-         "|---|---|---|---|---|---|---|---|---|"]
+         "| trial | markers fitted | frames | fit [s] wall / CPU | frames/s wall / CPU | iterations median / max | "
+         "marker RMS median / 95 % / max [mm] | contact gap max [m] | flagged (of them jumps) | read [s] |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
     for t in res["trials"]:
-        L.append(f"| {t['trial']} | {t['frames']} | {t['wall_s']:.3f} / {t['cpu_s']:.3f} | {t['frames_per_s']:.0f} / "
+        L.append(f"| {t['trial']} | {t['markers']} | {t['frames']} | {t['wall_s']:.3f} / {t['cpu_s']:.3f} | "
+                 f"{t['frames_per_s']:.0f} / "
                  f"{t['frames_per_s_cpu']:.0f} | {t['iterations_median']:.0f} / {t['iterations_max']} | "
                  f"{t['rms_median_mm']:.1f} / {t['rms_p95_mm']:.1f} / {t['rms_max_mm']:.1f} | {t['gap_max_m']:.1e} | "
                  f"{t['flagged']} ({t['status'].get('jump', 0)}) | {t['read_s']:.2f} |")
+    pls = [t for t in res["trials"] if t["placement_s"] is not None]
     L += ["", "Per-marker median error [mm]: " + "; ".join(
-        f"{t['trial']}: " + ", ".join(f"{k} {v:.1f}" for k, v in t["marker_median_mm"].items()) for t in res["trials"]),
-        "", "The DAS4 model is not the subject's (unscaled, and its AA, TS, AI landmarks lie 31 mm off the plane of "
-        "its scapula's muscle attachments): every frame of the trials exceeds the default 20 mm threshold, and in the "
-        "abductions two scapula postures some 30-60 deg apart fit about equally well at a few frames, where the fit "
-        "goes over from one to the other (status `jump`).", "",
+        f"{t['trial']} ({'placed' if t['placement_s'] is not None else 'bony'}): "
+        + ", ".join(f"{k} {v:.1f}" for k, v in t["marker_median_mm"].items()) for t in res["trials"]), ""]
+    if pls:
+        L += ["Placement on the opening static frames (OpenSim's MarkerPlacer: IK of their mean, markers moved to "
+              "the measured positions in their bones' frames) took " + ", ".join(
+                  f"{t['trial']} {t['placement_s'] * 1e3:.0f} ms" for t in pls) + "; markers moved by " + "; ".join(
+                  f"{t['trial']}: " + ", ".join(f"{k} {v:.0f}" for k, v in t["moved_mm"].items()) + " mm"
+                  for t in pls) + ".", ""]
+    L += ["The DAS4 model is not the subject's (unscaled, and its bony AA, TS, AI lie 20-45 mm from the trials' "
+          "markers). Fitting the bony landmarks, every frame exceeds the default 20 mm threshold, and in the "
+          "abductions two scapula postures some 30-60 deg apart fit about equally well at a few frames, where the "
+          "fit goes over from one to the other (status `jump`). With placed markers the static frames fit to the "
+          "markers' jitter and the error grows with elevation, where the closed chain on DAS4's ellipsoid cannot "
+          "follow them.", ""]
+    if res.get("placement_all"):
+        L += ["## Bony landmarks against placed markers, every shipped trial", "",
+              "| trial | frames | static frames used | bony: RMS median / 95 % / max [mm], flagged | placed: RMS median "
+              "/ 95 % / max [mm], flagged |", "|---|---|---|---|---|"]
+        for t in res["placement_all"]:
+            b, p = t["bony"], t["placed"]
+            L.append(f"| {t['trial']} | {t['frames']} | {t['static_frames']} | {b['rms_median_mm']:.1f} / "
+                     f"{b['rms_p95_mm']:.1f} / {b['rms_max_mm']:.1f}, {b['flagged']} | {p['rms_median_mm']:.1f} / "
+                     f"{p['rms_p95_mm']:.1f} / {p['rms_max_mm']:.1f}, {p['flagged']} |")
+        L.append("")
+    L += [
         "## Round trips (ABD01 postures, rhythm girdle on the ellipsoid)", "",
         "| landmarks | noise [mm] | frames/s wall / CPU | posture error RMS [deg] clavicle / scapula / humerus | "
         "max [deg] | marker RMS median [mm] | gap max [m] |", "|---|---|---|---|---|---|---|"]
@@ -221,7 +307,8 @@ def markdown(res: dict) -> str:
         L += [f"OpenSim on the Seth 2019 subject model (ScapulothoracicJoint, AC point constraint enforced: largest "
               f"violation {o['opensim_constraint_error_m']:.1e} m), tracking {', '.join(o['tracked'])} (weight 1): "
               f"{o['frames']} frames in {o['opensim_wall_s']:.2f} s ({o['opensim_frames_per_s']:.0f} frames/s, child "
-              f"process). musclefit on its DAS4 model, fitting {', '.join(o['moving_markers'])}: "
+              f"process). musclefit on its DAS4 model, fitting {', '.join(o['moving_markers'])} placed on "
+              f"{o['placement']}: "
               f"{o['musclefit_wall_s']:.2f} s ({o['musclefit_frames_per_s']:.0f} frames/s), {o['speedup']:.0f}x "
               "faster.", "",
               "| marker RMS per frame [mm] | median | 95 % | max |", "|---|---|---|---|"]
@@ -231,19 +318,22 @@ def markdown(res: dict) -> str:
                   "shipped_moving": "shipped ABD01.mot, the markers musclefit fits", "musclefit": "musclefit"}
         for k, v in o["rms"].items():
             L.append(f"| {labels[k]} | {v['median_mm']:.1f} | {v['p95_mm']:.1f} | {v['max_mm']:.1f} |")
-        L += ["", "| ISB angle | musclefit - OpenSim, median / 95 % / max of abs [deg] | musclefit - shipped, median "
+        L += ["", "| ISB angle | musclefit's markers - OpenSim, median / 95 % of abs [deg] | musclefit's bones - "
+              "OpenSim, median / 95 % / max of abs [deg] | musclefit's bones - shipped, median "
               "[deg] | OpenSim - shipped, median [deg] | file's own ISB angles - OpenSim, median [deg] | OpenSim range "
-              "[deg] | musclefit range [deg] |", "|---|---|---|---|---|---|---|"]
+              "[deg] | musclefit range [deg] |", "|---|---|---|---|---|---|---|---|"]
         for c, v in o["angles"].items():
-            L.append(f"| {c} | {v['median_abs_diff_deg']:.1f} / {v['p95_abs_diff_deg']:.1f} / "
+            L.append(f"| {c} | {v['markers_median_abs_diff_deg']:.1f} / {v['markers_p95_abs_diff_deg']:.1f} | "
+                     f"{v['median_abs_diff_deg']:.1f} / {v['p95_abs_diff_deg']:.1f} / "
                      f"{v['max_abs_diff_deg']:.1f} | {v['musclefit_vs_shipped_median_deg']:.1f} | "
                      f"{v['opensim_vs_shipped_median_deg']:.1f} | {v['file_vs_opensim_median_deg']:.1f} | "
                      f"{v['opensim_range_deg'][0]:.0f} to {v['opensim_range_deg'][1]:.0f} | "
                      f"{v['musclefit_range_deg'][0]:.0f} to {v['musclefit_range_deg'][1]:.0f} |")
         L += ["", "Angles: humerothoracic ISB YXY (plane, elevation positive up, axial), scapulothoracic ISB YXZ "
               "(y protraction, x upward rotation, z tilt); OpenSim's from its model's markers at its solution "
-              "(EpM included), musclefit's from its fitted bones; the two models differ, so these are differences, "
-              "not errors.", ""]
+              "(EpM included); musclefit's two ways: from its placed markers at its solution, built as OpenSim's "
+              "(EpM = 2 ELEM - EL), and from its fitted bones' ISB frames (its bony landmarks). The two models "
+              "differ, so these are differences, not errors.", ""]
     L.append(f"Total wall time {res['total_wall_s']:.0f} s.")
     return "\n".join(L) + "\n"
 
@@ -268,12 +358,15 @@ def main(argv=None) -> int:
     model = musclefit.load_model()
     res = dict(machine=machine_info(), model=model.name, repeats=a.repeats, target_frames_per_s=TARGET_FPS)
     res["trials"] = []
-    for name in TRIALS:
-        log(f"trial {name}")
-        res["trials"].append(bench_trial(model, SETH_MARKERS / f"{name}.trc", a.repeats))
-        t = res["trials"][-1]
-        log(f"  {t['frames_per_s']:.0f} frames/s wall ({t['frames_per_s_cpu']:.0f} CPU), RMS median "
-            f"{t['rms_median_mm']:.1f} mm")
+    for placed in (True, False):
+        for name in TRIALS:
+            log(f"trial {name}, {'placed markers' if placed else 'bony landmarks'}")
+            res["trials"].append(bench_trial(model, SETH_MARKERS / f"{name}.trc", a.repeats, placed=placed))
+            t = res["trials"][-1]
+            log(f"  {t['frames_per_s']:.0f} frames/s wall ({t['frames_per_s_cpu']:.0f} CPU), RMS median "
+                f"{t['rms_median_mm']:.1f} mm")
+    log("placement, every shipped trial")
+    res["placement_all"] = bench_placement_all(model)
     log("round trips")
     res["round_trips"] = bench_round_trips(model, a.repeats)
     log("long motion")

@@ -175,7 +175,9 @@ def _cmd_solve(args) -> int:
     motion_path = Path(args.motion)
     out = Path(args.output) if args.output else default_output(motion_path)
     force = bool(getattr(args, "force", False))
-    check_output(out, inputs=[motion_path], force=force)  # before any solving
+    markers = getattr(args, "markers", "auto")
+    check_output(out, inputs=[motion_path] + ([Path(markers)] if markers not in ("auto", "opening", "model") else []),
+                 force=force)  # before any solving
     model_arg = args.model
     if getattr(args, "body_mass_kg", None) is not None:
         from .scale import scaled_model_file
@@ -187,7 +189,7 @@ def _cmd_solve(args) -> int:
     options = dict(criterion=args.criterion, backend=args.backend, mode=args.mode, girdle=args.girdle,
                    hand_load_kg=args.hand_load_kg, gh_constraint=not args.no_gh_constraint, conoid=args.conoid,
                    reserves=args.reserves, cutoff_hz=args.cutoff_hz, progress=not args.quiet, passive=args.passive,
-                   strict=getattr(args, "strict", False))
+                   strict=getattr(args, "strict", False), markers=markers)
     with Signals() as sig:
         try:
             _, stats, meta = solve_motion_to_file(model, motion, out, force=force, state=state, shield=sig.shield,
@@ -315,8 +317,15 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
                         "2001's in-vivo regression on the humerus, the scapula put on the thorax ellipsoid), "
                         "song2018 (Song et al. 2018's rhythm as published), closed-chain (Song's, put on the "
                         "ellipsoid), ik (a .trc/.c3d: the model fitted to the landmarks, TS and AI on the "
-                        "ellipsoid, the fit's error in ik.* columns); default: measured if the file has them, "
-                        "else rhythm")
+                        "ellipsoid, the fit's error in ik.* columns); default: ik for a .trc/.c3d with the "
+                        "scapula's landmarks, else measured if the file has clavicle and scapula angles, else "
+                        "rhythm")
+    s.add_argument("--markers", default="auto", metavar="WHERE",
+                   help="with --girdle ik, the markers fitted: auto (default: the model's placed markers if its "
+                        "file has them, else markers placed on the trial's opening static frames, else the "
+                        "model's landmarks, with a warning), opening (placed on the opening static frames), "
+                        "model (the model's own), or a static trial .trc/.c3d to place them on (as OpenSim's "
+                        "marker placement)")
     s.add_argument("--no-gh-constraint", action="store_true", help="drop the glenohumeral stability constraint")
     s.add_argument("--conoid", action=argparse.BooleanOptionalAction, default=None,
                    help="include the conoid ligament (tension only; default: with --passive, else not)")
@@ -390,6 +399,10 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     sc.add_argument("--static", default=None,
                     help="static trial with ISB landmarks (.trc, .c3d, or a CSV of NAME.x/.y/.z in m); default: "
                          "none (mass-only scaling unless --size or --height-m)")
+    sc.add_argument("--no-place-markers", action="store_true",
+                    help="with --static: do not place the subject's markers on the scaled model (default: they are "
+                         "placed at the static posture, as OpenSim's marker placement, and written as [markers], "
+                         "which inverse kinematics then fits instead of the bony landmarks)")
     sc.add_argument("--size", action="append", default=None, metavar="MEASUREMENT=METRES",
                     help="a subject distance instead of a static trial, e.g. humerus=0.31 (GH to the lateral "
                          "epicondyle); repeatable; measurements: thorax_height, thorax_depth, thorax_width, "

@@ -82,8 +82,18 @@ the moving bones (``model.spec.landmarks``: SC on the clavicle; AC, AA, TS, AI o
 GH, EL, EM on the humerus) and the elbow centre ``ELEM`` (midpoint of the model's EL and EM)
 are fitted; thorax landmarks (IJ, PX, C7, T8, IJC7, PXT8) define the thorax frame and their
 distances from the model's are reported, not fitted (the thorax is fixed). The model is not
-scaled to the subject: what differs in size shows in the residuals (give a scaled model, or
-the model's landmarks to fit, ``landmark_positions``).
+scaled to the subject: what differs in size shows in the residuals (give a scaled model).
+
+**Markers and landmarks.** What is fitted are the model's *markers*: its bony landmarks,
+unless its file places the subject's markers (``[markers.<name>]``, written by ``musclefit
+scale --static``) or the caller gives them (``landmark_positions``). Skin markers, or a
+tracker's virtual landmarks, sit centimetres from the bony landmarks (20-45 mm over DAS4's AA,
+TS and AI on the Seth 2019 trials), and fitting the bony landmarks to them bends the posture to
+absorb the offset. :func:`place_markers` places the markers on a static trial as OpenSim's
+MarkerPlacer does (:class:`MarkerPlacement`), and :func:`choose_placement` decides, for a
+trial, which markers are fitted (the motion pipeline's default: the model's placed markers,
+else markers placed on the trial's opening static frames, else the bony landmarks with a
+warning). The bony landmarks keep defining the ISB frames.
 
 Example
 -------
@@ -111,12 +121,17 @@ __all__ = [
     "FITTED_LANDMARKS",
     "IKInput",
     "IKResult",
+    "MarkerPlacement",
+    "MarkerPlacementWarning",
     "THORAX_LANDMARKS",
     "coordinates_from_rotations",
     "inverse_kinematics",
+    "choose_placement",
     "inverse_kinematics_file",
     "model_landmarks",
+    "place_markers",
     "read_landmarks",
+    "static_window",
 ]
 
 #: Landmarks IK can fit: musclefit's ISB names of points on the moving bones, and the elbow
@@ -148,6 +163,9 @@ JUMP_DEG = 5.0
 JUMP_RATIO = 4.0
 #: Passes of that frame-to-frame retry (each reaches SEED_EVERY frames further along a run).
 MAX_PASSES = 20
+#: A humeral marker this close to the humerus's origin (m) stands for the GH centre in the
+#: start of a frame (a marker placed on the humeral head).
+START_GH_RADIUS = 0.05
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -171,10 +189,14 @@ class _Chain:
     def __init__(self, model, landmarks: Mapping | None = None):
         sp = model.spec
         lms = dict(sp.landmarks)
+        # the model's own marker set (placed on a static trial, ``[markers.<name>]`` of its
+        # file) takes the place of the bony landmarks it names; ``landmarks`` of the caller
+        # take the place of both
+        lms.update(getattr(sp, "markers", None) or {})
         for k, v in (landmarks or {}).items():
-            if k not in FITTED_LANDMARKS or k == "ELEM":
+            if k not in FITTED_LANDMARKS:
                 raise ProblemError(f"landmark_positions: {k!r} is not a landmark IK fits; give positions for "
-                                   f"{', '.join(x for x in FITTED_LANDMARKS if x != 'ELEM')}")
+                                   f"{', '.join(FITTED_LANDMARKS)}")
             try:
                 bone, pos = v
                 pos = np.asarray(pos, float).reshape(3)
@@ -194,7 +216,7 @@ class _Chain:
         self.joint_of = np.repeat(np.arange(3), 3)  # joint of each increment (and coordinate)
         pos, bone = [], []
         for name in FITTED_LANDMARKS:
-            if name == "ELEM":
+            if name == "ELEM" and "ELEM" not in lms:
                 b1, p1 = lms["EL"]
                 b2, p2 = lms["EM"]
                 if b1 != b2:
@@ -233,12 +255,13 @@ class _Chain:
         self.twist_axis = self.loc[1] / np.linalg.norm(self.loc[1])
         self.clavicle_ref = self.bone_rotations(self.joint_rotations(self.reference[None]))[0, 0]
         #: landmarks fixed in the scapula (for the start): index -> position in its frame; a
-        #: humeral landmark at the humerus's origin (GH) is the GH centre, fixed in the scapula
+        #: humeral landmark near the humerus's origin (GH, or a GH marker placed on a static
+        #: trial within START_GH_RADIUS of it) counts as the GH centre, fixed in the scapula
         self.scapula_like = {}
         for k, name in enumerate(FITTED_LANDMARKS):
             if self.point_bone[k] == 1:
                 self.scapula_like[k] = self.points[k]
-            elif self.point_bone[k] == 2 and np.linalg.norm(self.points[k]) < 1e-9:
+            elif self.point_bone[k] == 2 and np.linalg.norm(self.points[k]) < START_GH_RADIUS:
                 self.scapula_like[k] = self.loc[2]
 
     def subset(self, keep) -> "_Chain":
@@ -812,6 +835,8 @@ class IKResult(FlaggedFrames):
         The weights used (0 where missing).
     wall_time_s : float
         Time of the fit (starts, iterations, retries, residuals).
+    placement : MarkerPlacement or None
+        The marker placement whose markers were fitted (None: the model's own markers).
     """
 
     coordinates: np.ndarray
@@ -837,6 +862,7 @@ class IKResult(FlaggedFrames):
     threshold_m: float
     weights: dict = field(repr=False)
     wall_time_s: float = 0.0
+    placement: "MarkerPlacement | None" = None
 
     def __repr__(self) -> str:
         return (f"<IKResult {self.source}: {self.n_frames} frames, marker RMS median "
@@ -874,6 +900,8 @@ class IKResult(FlaggedFrames):
                  f"marker error {np.nanmax(self.max_error) * 1e3:.1f} mm",
                  f"contact gaps after the fit: max |gap| {np.abs(self.contact_gaps).max():.1e} m; iterations: "
                  f"median {int(np.median(self.iterations))}, max {int(self.iterations.max())}"]
+        if self.placement is not None:
+            lines.append(self.placement.summary())
         return "\n".join(lines + self._flagged_line())
 
 
@@ -958,7 +986,8 @@ def inverse_kinematics(model, landmarks: Mapping[str, np.ndarray], weights: Mapp
                        landmark_positions: Mapping | None = None, regularisation: float = 1e-8,
                        max_iter: int = 50, step_tol: float = 1e-9, constraint_tol: float = 1e-12,
                        retry: bool = True, on_flagged: str = "flag", time: np.ndarray | None = None,
-                       rows: np.ndarray | None = None, source: str = "<landmarks>") -> IKResult:
+                       rows: np.ndarray | None = None, source: str = "<landmarks>",
+                       placement: "MarkerPlacement | None" = None) -> IKResult:
     """Fit the model's 9 coordinates to measured landmarks with TS and AI on the thorax ellipsoid.
 
     Parameters
@@ -980,8 +1009,13 @@ def inverse_kinematics(model, landmarks: Mapping[str, np.ndarray], weights: Mapp
         start from the landmarks and the seeding of every eighth frame; e.g. the last frame of
         a previous chunk.
     landmark_positions : mapping name -> (bone, (x, y, z)), optional
-        The model's landmarks to fit instead of ``model.spec.landmarks`` (the model's own
-        marker set, as OpenSim's IK takes the model's markers): metres in the bone's frame.
+        The markers to fit in place of the model's own (the ``[markers]`` of its file, placed
+        on a static trial, else its bony ``landmarks``), as OpenSim's IK fits the model's
+        markers: metres in the bone's frame; e.g. :attr:`MarkerPlacement.markers`. ``ELEM``
+        may be given; otherwise it is the midpoint of EL and EM.
+    placement : MarkerPlacement, optional
+        Where ``landmark_positions`` came from; kept in the result (``IKResult.placement``)
+        for its report, not used otherwise.
     regularisation : float
         :math:`\rho` of the Tikhonov term (m^2/rad^2); see the module docstring.
     max_iter, step_tol, constraint_tol
@@ -1137,7 +1171,7 @@ def inverse_kinematics(model, landmarks: Mapping[str, np.ndarray], weights: Mapp
         time=np.arange(n, dtype=float) if time is None else np.asarray(time, float),
         rows=None if rows is None else np.asarray(rows), source=str(source), threshold_m=float(threshold_m),
         weights={k: np.where(np.isfinite(pos[k][:, 0]), wts[k], 0.0) for k in fitted},
-        wall_time_s=_time.perf_counter() - t_start)
+        wall_time_s=_time.perf_counter() - t_start, placement=placement)
     if on_flagged == "raise":
         res.check()
     return res
@@ -1385,3 +1419,190 @@ def inverse_kinematics_file(model, path: str | os.PathLike, weights: Mapping | N
         weights = {k: v for k, v in weights.items() if k not in THORAX_LANDMARKS}
     return inverse_kinematics(model, inp.positions, weights, time=inp.time, rows=inp.rows, source=inp.source,
                               **kwargs)
+
+
+# --------------------------------------------------------------------------- marker placement
+#: The opening frames of a trial are a static posture while every fitted landmark stays within
+#: this distance (m) of its mean position over the first STATIC_MIN_S seconds.
+STATIC_TOL_M = 0.005
+#: A static posture must last at least this long (s) to place markers on it ...
+STATIC_MIN_S = 0.1
+#: ... and at most this much of it is used (s).
+STATIC_MAX_S = 1.0
+#: Marker placement choices of :func:`choose_placement` besides a static trial's path.
+PLACEMENTS = ("auto", "opening", "model")
+
+
+class MarkerPlacementWarning(UserWarning):
+    """Markers could not be placed on the subject's static posture: the model's own are fitted."""
+
+
+@dataclass(frozen=True)
+class MarkerPlacement:
+    """The model's markers placed where a static trial's markers are, at its static posture.
+
+    This is OpenSim's MarkerPlacer (the ScaleTool's second step): the static trial's marker
+    positions are averaged over its frames, inverse kinematics with the model's current
+    markers gives the static posture, and every marker the trial has is moved, in its bone's
+    frame, to where the trial's marker is at that posture (its error there becomes 0). The
+    markers are the model's *virtual* markers, kept apart from its bony landmarks: those still
+    define the ISB frames, the contact points and everything else of the model. Skin markers,
+    or a tracker's virtual landmarks, sit centimetres from the bony landmarks they stand for
+    (over DAS4's AA, TS and AI, 20-45 mm on the Seth 2019 trials); fitting the bony landmarks
+    to them bends the posture to absorb that offset.
+
+    Attributes
+    ----------
+    markers : dict name -> (bone, ndarray (3,))
+        The placed markers (metres, bone frame): ``landmark_positions`` of
+        :func:`inverse_kinematics`; ``[markers.<name>]`` when written into a model file.
+    coordinates : ndarray (9,)
+        The static posture (rad, ``model.coordinate_names``).
+    moved_m : dict name -> float
+        How far each marker moved from the model's (m).
+    rms_before_m : float
+        Marker RMS at the static posture with the model's markers (m); after placement it is 0.
+    source : str
+        The static trial, and which of its frames (e.g. ``ABD01.trc, frames 1-10, 0.00-0.09 s``).
+    posture : str
+        ``"inverse kinematics"`` (of the averaged static frames) or ``"given"``.
+    """
+
+    markers: dict
+    coordinates: np.ndarray
+    moved_m: dict
+    rms_before_m: float
+    source: str
+    posture: str = "inverse kinematics"
+
+    def summary(self) -> str:
+        moved = ", ".join(f"{k} {v * 1e3:.1f}" for k, v in self.moved_m.items())
+        return (f"markers placed on {self.source} (static posture by {self.posture}; marker RMS there "
+                f"{self.rms_before_m * 1e3:.1f} mm before placement): moved by {moved} mm")
+
+    def metadata(self) -> dict:
+        """JSON-ready: what a results file records of the placement."""
+        return dict(source=self.source, posture=self.posture, rms_before_mm=round(self.rms_before_m * 1e3, 3),
+                    moved_mm={k: round(v * 1e3, 3) for k, v in self.moved_m.items()},
+                    markers={k: dict(bone=b, position_m=[round(float(x), 7) for x in p])
+                             for k, (b, p) in self.markers.items()},
+                    static_coordinates_rad=[round(float(x), 7) for x in self.coordinates])
+
+
+def place_markers(model, landmarks: Mapping[str, np.ndarray], weights: Mapping | None = None, *,
+                  coordinates: np.ndarray | None = None, source: str = "<static landmarks>") -> MarkerPlacement:
+    """Place the model's markers on a static trial (OpenSim's MarkerPlacer; see :class:`MarkerPlacement`).
+
+    Parameters
+    ----------
+    model : ShoulderModel
+    landmarks : mapping ISB name -> ndarray (N, 3)
+        The static trial's landmarks in the model's thorax frame (metres;
+        :func:`read_landmarks`), averaged over the N frames (NaN cells left out).
+    weights : mapping, optional
+        Marker weights of the static inverse kinematics (as :func:`inverse_kinematics`).
+    coordinates : ndarray (9,), optional
+        The static posture, when it is known (e.g. a posture the subject was placed in);
+        otherwise inverse kinematics with the model's current markers finds it.
+    source : str
+        Name of the static trial for messages and the record.
+
+    Raises
+    ------
+    MotionDataError
+        As :func:`inverse_kinematics` for the averaged frame; or a static posture IK could
+        not fit (not converged, too few markers).
+    """
+    pos, _ = _check_landmarks(landmarks, source)
+    mean = {k: np.nanmean(v, axis=0) for k, v in pos.items()}
+    ch = _chain(model)
+    names = list(FITTED_LANDMARKS)
+    if coordinates is None:
+        r = inverse_kinematics(model, {k: v[None] for k, v in mean.items()}, weights, threshold_m=1.0,
+                               retry=False, source=source)
+        if r.status[0] != "ok":
+            raise MotionDataError(f"{source}: the static posture cannot be fitted ({r.status[0]}: {r.note[0]}); "
+                                  "markers are not placed. Check the static trial, or give its posture")
+        q = r.coordinates[0]
+        rms_before = float(r.rms[0])
+        posture = "inverse kinematics"
+    else:
+        q = np.asarray(coordinates, float)
+        if q.shape != (9,) or not np.all(np.isfinite(q)):
+            raise ProblemError(f"{source}: the static posture must be 9 finite coordinates "
+                               f"({', '.join(model.coordinate_names)}); got shape {q.shape}")
+        X = ch.evaluate(ch.joint_rotations(q[None]), jac=False)["X"][0]
+        used = [k for k, n in enumerate(names) if n in mean]
+        rms_before = float(np.sqrt(np.mean([np.sum((X[k] - mean[names[k]]) ** 2) for k in used])))
+        posture = "given"
+    ev = ch.evaluate(ch.joint_rotations(q[None]), jac=False)
+    placed, moved = {}, {}
+    for k, name in enumerate(names):
+        if name not in mean:
+            continue
+        b = int(ch.point_bone[k])
+        p = ev["R"][0, b].T @ (mean[name] - ev["O"][0, b])
+        placed[name] = (ch.BONES[b], p)
+        moved[name] = float(np.linalg.norm(p - ch.points[k]))
+    return MarkerPlacement(placed, q, moved, rms_before, source, posture)
+
+
+def static_window(time: np.ndarray, landmarks: Mapping[str, np.ndarray], *, tol_m: float = STATIC_TOL_M,
+                  min_s: float = STATIC_MIN_S, max_s: float = STATIC_MAX_S) -> int | None:
+    """How many opening frames of a trial hold a static posture (None: fewer than ``min_s``).
+
+    The opening frames are static while every fitted landmark stays within ``tol_m`` of its
+    mean over the first ``min_s`` seconds; at most ``max_s`` seconds are taken.
+    """
+    t = np.asarray(time, float)
+    if t.size < 2:
+        return None
+    P = np.stack([np.asarray(v, float) for k, v in landmarks.items() if k in FITTED_LANDMARKS], axis=1)
+    k0 = int(np.searchsorted(t, t[0] + min_s - 1e-9)) + 1
+    if k0 > t.size or k0 < 2:
+        return None
+    m0 = np.nanmean(P[:k0], axis=0)
+    d = np.linalg.norm(P - m0, axis=-1)
+    far = np.nanmax(np.where(np.isfinite(d), d, 0.0), axis=1) > tol_m
+    gone = np.isnan(P[..., 0]).any(axis=1)  # a marker missing: not a static frame to place on
+    stop = int(np.argmax(far | gone)) if (far | gone).any() else t.size
+    if stop < k0:
+        return None
+    return min(stop, int(np.searchsorted(t, t[0] + max_s + 1e-9)))
+
+
+def choose_placement(model, inp: "IKInput", placement: str | os.PathLike = "auto") -> MarkerPlacement | None:
+    """The markers IK fits to a trial (None: the model's own; see :class:`MarkerPlacement`).
+
+    ``placement``:
+
+    - ``"auto"`` (the default): the model's placed markers when its file has them
+      (``[markers]``, written by ``musclefit scale --static``); else markers placed on the
+      trial's opening static frames (:func:`static_window`) when it opens with one; else the
+      model's landmarks, with a :class:`MarkerPlacementWarning`.
+    - ``"opening"``: placed on the trial's opening static frames (an error if it has none).
+    - ``"model"``: the model's own markers (its ``[markers]``, else its bony landmarks).
+    - a path: placed on that static trial (every frame of it; .trc or .c3d).
+    """
+    if not isinstance(placement, (str, os.PathLike)):
+        raise ProblemError(f"marker placement {placement!r}: give 'auto', 'opening', 'model' or a static trial file")
+    if isinstance(placement, str) and placement in PLACEMENTS:
+        if placement == "model" or (placement == "auto" and getattr(model.spec, "markers", None)):
+            return None
+        stop = static_window(inp.time, inp.positions)
+        if stop is None:
+            msg = (f"{inp.source}: does not open with a static posture (every marker within "
+                   f"{STATIC_TOL_M * 1e3:g} mm for {STATIC_MIN_S:g} s)")
+            if placement == "opening":
+                raise MotionDataError(msg + "; give a static trial to place the markers on (--markers FILE)")
+            warnings.warn(msg + ", so no markers are placed on it: the model's own landmarks are fitted, which "
+                          "sit centimetres from skin markers. Give a static trial (--markers FILE), or a model "
+                          "scaled with one (musclefit scale --static)", MarkerPlacementWarning, stacklevel=2)
+            return None
+        name = Path(inp.source).name
+        src = (f"{name}, opening frames (lines {int(inp.rows[0])}-{int(inp.rows[stop - 1])}, "
+               f"{inp.time[0]:.2f}-{inp.time[stop - 1]:.2f} s)")
+        return place_markers(model, {k: v[:stop] for k, v in inp.positions.items()}, source=src)
+    p = Path(placement)
+    static = read_landmarks(model, p)
+    return place_markers(model, static.positions, source=f"{p.name} (static trial, {len(static.time)} frames)")

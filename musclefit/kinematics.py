@@ -219,9 +219,15 @@ class Kinematics:
 
 
 def motion_kinematics(model, motion, mode: str = "static", girdle: str | None = None,
-                      hand_load_kg: float | None = None, cutoff_hz: float | str = "auto") -> Kinematics:
-    """The :class:`Kinematics` of a motion: its frames, girdle, plausibility and posture."""
-    frames, gsrc, ik = _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz)
+                      hand_load_kg: float | None = None, cutoff_hz: float | str = "auto",
+                      markers="auto") -> Kinematics:
+    """The :class:`Kinematics` of a motion: its frames, girdle, plausibility and posture.
+
+    ``markers``: with the ``ik`` girdle, which markers are fitted
+    (:func:`musclefit.ik.choose_placement`: ``"auto"``, ``"opening"``, ``"model"`` or a
+    static trial's path)."""
+    girdle = default_girdle(model, motion, girdle)
+    frames, gsrc, ik = _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz, markers=markers)
     return Kinematics(frames=frames, girdle=gsrc, flags=implausible_frames(motion, frames),
                       posture=posture_values(model, frames.R), ik=ik)
 
@@ -233,7 +239,7 @@ KIN_CHUNK = 65536
 
 def iter_kinematics(model, motion, mode: str = "static", girdle: str | None = None,
                     hand_load_kg: float | None = None, cutoff_hz: float | str = "auto",
-                    chunk: int = KIN_CHUNK):
+                    chunk: int = KIN_CHUNK, markers="auto"):
     """The :class:`Kinematics` of a motion a chunk of ``chunk`` frames at a time: yields
     ``(first_frame, Kinematics)``.
 
@@ -244,14 +250,15 @@ def iter_kinematics(model, motion, mode: str = "static", girdle: str | None = No
     recording) build the whole motion at once.
     """
     n = motion.n_frames
+    girdle = default_girdle(model, motion, girdle)
     whole = mode == "dynamic" or girdle == "ik" or n <= chunk
     if whole:
-        yield 0, motion_kinematics(model, motion, mode, girdle, hand_load_kg, cutoff_hz)
+        yield 0, motion_kinematics(model, motion, mode, girdle, hand_load_kg, cutoff_hz, markers=markers)
         return
     for a in range(0, n, chunk):
         a0 = max(a - 1, 0)  # the frame before, for the one-frame jump and speed checks
         sub = motion[a0:min(a + chunk, n)]
-        frames, gsrc, ik = _frames(model, sub, mode, girdle, hand_load_kg, cutoff_hz, first_frame=a0)
+        frames, gsrc, ik = _frames(model, sub, mode, girdle, hand_load_kg, cutoff_hz, first_frame=a0, markers=markers)
         flags = implausible_frames(sub, frames)
         if a0 < a:
             frames = _slice(frames, slice(1, None))
@@ -267,11 +274,24 @@ def frames_from_motion(model, motion, mode: str = "static", girdle: str | None =
                        hand_load_kg: float | None = None, cutoff_hz: float | str = "auto") -> tuple[Frames, str]:
     """The :class:`~musclefit.statics.Frames` of a motion, and the girdle source used
     (the frames of :func:`motion_kinematics`, without the plausibility and posture)."""
-    frames, gsrc, _ = _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz)
+    frames, gsrc, _ = _frames(model, motion, mode, default_girdle(model, motion, girdle), hand_load_kg, cutoff_hz)
     return frames, gsrc
 
 
-def _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz, first_frame=0):
+def default_girdle(model, motion, girdle: str | None) -> str | None:
+    """The girdle source used when none is asked for, where it depends on the file: ``ik``
+    for a .trc or .c3d landmark file with the scapula's landmarks (fitting musclefit's own
+    model to them, on the closed chain); otherwise None (decided by :func:`_frames`:
+    ``measured`` for a motion with clavicle and scapula angles, else ``rhythm``)."""
+    if girdle is not None or hasattr(model, "frames_from_motion") or motion.coordinates is not None:
+        return girdle
+    src = Path(str(motion.source))
+    if src.suffix.lower() in (".trc", ".c3d") and "scapula" in motion.measured_bones and src.is_file():
+        return "ik"
+    return girdle
+
+
+def _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz, first_frame=0, markers="auto"):
     if mode not in ("static", "dynamic"):
         raise ProblemError(f"mode {mode!r} is not 'static' or 'dynamic'")
     if hasattr(model, "frames_from_motion"):  # a model read from an .osim file: its own coordinates
@@ -288,13 +308,16 @@ def _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz, first_frame=0)
         R = _rotations_from_coordinates(model, motion)
         gsrc = "model coordinates"
     elif girdle == "ik":
-        from .ik import inverse_kinematics_file
+        from .ik import choose_placement, inverse_kinematics, read_landmarks
 
         src = Path(str(motion.source))
         if src.suffix.lower() not in (".trc", ".c3d") or not src.is_file():
             raise MotionDataError(f"{motion.source}: --girdle ik fits the model to landmarks: give the .trc or .c3d "
                                   "landmark file itself (this motion has bone angles only)")
-        ik = inverse_kinematics_file(model, src)
+        inp = read_landmarks(model, src)
+        placed = choose_placement(model, inp, markers)
+        ik = inverse_kinematics(model, inp.positions, landmark_positions=None if placed is None else placed.markers,
+                                placement=placed, time=inp.time, rows=inp.rows, source=inp.source)
         if ik.n_frames != motion.n_frames:
             raise MotionDataError(f"{src}: IK gave {ik.n_frames} frames for a motion of {motion.n_frames}")
         R = ik.rotations

@@ -387,9 +387,12 @@ class RunState:
     first_implausible: tuple | None = None  # (frame, reason)
     partial_path: Path | None = None  # where the frames of an interrupted run were written
     complete_path: Path | None = None  # the complete results file, once written
+    ik: object = None  # the IK fit (musclefit.ik.IKResult) when the girdle came from landmark IK
 
     def seen(self, first: int, kin) -> None:
         self.girdle = kin.girdle
+        if kin.ik is not None:
+            self.ik = kin.ik
         self.cutoff = kin.frames.cutoff
         self.built += kin.n
         load = np.asarray(kin.frames.hand_load, float)
@@ -410,7 +413,7 @@ def run_motion(model, motion, sink, *, criterion: str = "activation2", backend: 
                girdle: str | None = None, hand_load_kg: float | None = None, gh_constraint: bool = True,
                conoid: bool | None = None, reserves: bool = False, weights=None, cutoff_hz: float | str = "auto",
                progress: bool = False, on_result=None, passive: bool = False, strict: bool = False,
-               on_frames=None, state: RunState | None = None, raw_rows: bool = False) -> dict:
+               on_frames=None, state: RunState | None = None, raw_rows: bool = False, markers="auto") -> dict:
     """Solve every frame of ``motion``, handing the results rows to ``sink(table)`` a chunk
     at a time (in frame order), and return the run's metadata. ``table`` is a pandas table,
     or with ``raw_rows`` a :class:`~musclefit.results.ResultRows` (no pandas).
@@ -429,7 +432,8 @@ def run_motion(model, motion, sink, *, criterion: str = "activation2", backend: 
     conoid = passive if conoid is None else bool(conoid)
     n = motion.n_frames
     chunks = iter_kinematics(model, motion, mode, girdle, hand_load_kg, cutoff_hz,
-                             chunk=n if strict else KIN_CHUNK)  # strict: every frame checked before any solve
+                             chunk=n if strict else KIN_CHUNK,  # strict: every frame checked before any solve
+                             markers=markers)
     bar = None
     rows = None
     try:
@@ -469,7 +473,7 @@ def run_motion(model, motion, sink, *, criterion: str = "activation2", backend: 
             sink(rows.flush(raw_rows))
     meta = run_metadata(model, motion, state, criterion=criterion, backend=backend, mode=mode, girdle=girdle,
                         hand_load_kg=hand_load_kg, gh_constraint=gh_constraint, conoid=conoid,
-                        reserves=reserves, passive=passive, cutoff_hz=cutoff_hz, weights=weights)
+                        reserves=reserves, passive=passive, cutoff_hz=cutoff_hz, weights=weights, markers=markers)
     meta["requested"]["conoid"] = conoid_asked
     return meta
 
@@ -478,7 +482,7 @@ def solve_motion(model, motion, criterion: str = "activation2", backend: str = "
                  girdle: str | None = None, hand_load_kg: float | None = None, gh_constraint: bool = True,
                  conoid: bool | None = None, reserves: bool = False, weights=None, cutoff_hz: float | str = "auto",
                  progress: bool = False, on_result=None, passive: bool = False, on_frames=None,
-                 strict: bool = False) -> Results:
+                 strict: bool = False, markers="auto") -> Results:
     """Solve every frame of ``motion`` and return :class:`Results` (the whole table in
     memory; :func:`solve_motion_to_file` streams a long motion to a file instead).
 
@@ -492,8 +496,14 @@ def solve_motion(model, motion, criterion: str = "activation2", backend: str = "
         ``auto`` or a name from ``musclefit backends``.
     mode : {"static", "dynamic"}
     girdle : {None, "measured", "rhythm", "song2018", "closed-chain", "ik"}
-        None: measured if the motion has clavicle and scapula, else rhythm (see
-        :func:`musclefit.kinematics.fill_girdle`).
+        None: ``ik`` for a .trc or .c3d landmark file with the scapula's landmarks, else
+        measured if the motion has clavicle and scapula angles, else rhythm (see
+        :func:`musclefit.kinematics.fill_girdle` and :mod:`musclefit.ik`).
+    markers : "auto", "opening", "model" or a path
+        With the ``ik`` girdle, the markers fitted (:func:`musclefit.ik.choose_placement`):
+        by default the model's placed markers if its file has them, else markers placed on
+        the trial's opening static frames (OpenSim's MarkerPlacer), else the model's
+        landmarks; a path names a static trial to place them on.
     on_result : callable, optional
         ``on_result(i, FrameResult)`` after each frame is solved (in frame order).
     on_frames : callable, optional
@@ -536,7 +546,7 @@ def solve_motion(model, motion, criterion: str = "activation2", backend: str = "
     meta = run_motion(model, motion, chunks.append, criterion=criterion, backend=backend, mode=mode, girdle=girdle,
                       hand_load_kg=hand_load_kg, gh_constraint=gh_constraint, conoid=conoid, reserves=reserves,
                       weights=weights, cutoff_hz=cutoff_hz, progress=progress, on_result=_on_result, passive=passive,
-                      strict=strict, on_frames=on_frames, state=state)
+                      strict=strict, on_frames=on_frames, state=state, markers=markers)
     if chunks:
         table = pd.concat(chunks, ignore_index=True)
     else:  # no frame: the columns alone
@@ -590,16 +600,34 @@ def partial_metadata(model, motion, state: RunState, options: dict) -> dict:
     """The metadata of an interrupted run: as a complete run's, marked partial, with the
     frames done and the frames total."""
     o = dict(criterion="activation2", backend="auto", mode="static", girdle=None, hand_load_kg=None,
-             gh_constraint=True, conoid=None, reserves=False, passive=False, cutoff_hz="auto", weights=None)
+             gh_constraint=True, conoid=None, reserves=False, passive=False, cutoff_hz="auto", weights=None,
+             markers="auto")
     o.update({k: v for k, v in options.items() if k in o})
     conoid = o["passive"] if o["conoid"] is None else bool(o["conoid"])
     meta = run_metadata(model, motion, state, criterion=o["criterion"], backend=o["backend"], mode=o["mode"],
                         girdle=o["girdle"], hand_load_kg=o["hand_load_kg"], gh_constraint=o["gh_constraint"],
                         conoid=conoid, reserves=o["reserves"], passive=o["passive"], cutoff_hz=o["cutoff_hz"],
-                        weights=o["weights"])
+                        weights=o["weights"], markers=o["markers"])
     meta["requested"]["conoid"] = o["conoid"]
     meta.update(partial=True, frames_done=state.done, frames_total=motion.n_frames)
     return meta
+
+
+def _ik_metadata(model, ik) -> dict | None:
+    """What a results file records of the landmark IK: the markers fitted and where they
+    came from, and the fit's marker RMS (None when the girdle did not come from IK)."""
+    if ik is None:
+        return None
+    if ik.placement is not None:
+        fitted = dict(markers="placed", placement=ik.placement.metadata())
+    elif getattr(model.spec, "markers", None):
+        fitted = dict(markers=f"the model's own ([markers] of {Path(str(model.spec.path)).name})")
+    else:
+        fitted = dict(markers="the model's bony landmarks (no marker placement)")
+    rms = np.asarray(ik.rms, float)
+    return dict(**fitted, fitted=list(ik.markers), rms_median_mm=round(float(np.nanmedian(rms)) * 1e3, 3),
+                rms_max_mm=round(float(np.nanmax(rms)) * 1e3, 3), threshold_mm=ik.threshold_m * 1e3,
+                flagged=int(np.sum(ik.flagged)))
 
 
 def _check_arguments(model, motion, criterion, backend, mode, girdle, hand_load_kg, cutoff_hz) -> None:
@@ -644,7 +672,7 @@ def _plausibility_lines(state: RunState) -> list[str]:
 
 
 def run_metadata(model, motion, state: RunState, *, criterion, backend, mode, girdle, hand_load_kg,
-                 gh_constraint, conoid, reserves, passive, cutoff_hz, weights=None) -> dict:
+                 gh_constraint, conoid, reserves, passive, cutoff_hz, weights=None, markers="auto") -> dict:
     """What a run used (the top level) and, under ``requested``, what its caller asked for.
 
     The hand load is the frames' own (the file's ``load.hand_kg`` or the override), as
@@ -663,9 +691,10 @@ def run_metadata(model, motion, state: RunState, *, criterion, backend, mode, gi
         hand_load_kg=dict(min=float(load.min()), max=float(load.max())) if load.size else None,
         hand_load_source="override" if hand_load_kg is not None else (
             "motion file (load.hand_kg)" if motion.hand_load_kg is not None else "none (0 kg)"),
+        ik=_ik_metadata(model, state.ik),
         requested=dict(criterion=criterion, backend=backend, mode=mode, girdle=girdle, hand_load_kg=hand_load_kg,
                        gh_constraint=gh_constraint, conoid=conoid, reserves=reserves, passive=passive,
-                       cutoff_hz=cutoff_hz, weights=None if weights is None else "custom"),
+                       cutoff_hz=cutoff_hz, weights=None if weights is None else "custom", markers=str(markers)),
         backends_used=sorted(state.used), wall_time_s=time.perf_counter() - state.t0,
         diagnosis=summarise_diagnoses(state.diagnoses) + _plausibility_lines(state),
     )

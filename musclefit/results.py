@@ -57,8 +57,12 @@ def column_unit(column: str) -> str:
         return "N"
     if column.endswith(".gap"):
         return "m"
-    if head == "humerus":
+    if head in ("humerus", "clavicle", "scapula"):
         return "rad"
+    if column in ("ik.rms", "ik.max") or column.startswith("ik.error."):
+        return "m"
+    if column == "ik.jump_deg":
+        return "deg"
     if column == "residual.force":
         return "N"
     if column == "residual.moment":

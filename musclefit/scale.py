@@ -94,6 +94,7 @@ class ScaleReport:
     template_body_mass_kg: float
     masses_kg: dict
     fibre_fit_rms: float  # RMS over elements and postures of the normalised fibre length error
+    placement: object = None  # the markers placed on the static trial (musclefit.ik.MarkerPlacement)
 
     def lines(self) -> list[str]:
         out = [f"body mass {self.body_mass_kg:g} kg (template {self.template_body_mass_kg:.1f} kg)"]
@@ -103,6 +104,8 @@ class ScaleReport:
             out.append(f"  measurement {m}: ratio {d['ratio']:.4f} from {', '.join('-'.join(p) for p in d['pairs'])}"
                        + (f" (fallback: {d['fallback']})" if d.get("fallback") else ""))
         out.append(f"  fibre lengths kept to RMS {self.fibre_fit_rms:.2e} (normalised) over {ROM_SAMPLE} postures")
+        if self.placement is not None:
+            out.append("  " + self.placement.summary())
         return out
 
 
@@ -350,7 +353,8 @@ def _fibre_fit(spec_t, spec_s) -> tuple[list, float]:
 
 def scale_model(model="das4_shoulder", body_mass_kg: float | None = None, *, static_trial=None,
                 landmarks=None, sizes: dict[str, float] | None = None, height_m: float | None = None,
-                sex: str = "male", name: str = "subject", out=None, method: str = "exact"):
+                sex: str = "male", name: str = "subject", out=None, method: str = "exact",
+                place_markers: bool = True):
     """Scale a model to a subject; return ``(spec, report)`` and write ``out`` if given.
 
     Parameters
@@ -372,6 +376,12 @@ def scale_model(model="das4_shoulder", body_mass_kg: float | None = None, *, sta
         Which column of de Leva's table.
     method : {"exact", "opensim"}
         How cross-bone measurements are computed (see :func:`scale_factors`).
+    place_markers : bool
+        With a static trial file: after scaling, place the subject's markers on the scaled
+        model at the static posture, as OpenSim's ScaleTool does with its MarkerPlacer
+        (:func:`musclefit.ik.place_markers`); they are written as ``[markers]`` and inverse
+        kinematics fits them instead of the bony landmarks (which still define the ISB
+        frames). Not done for an in-memory trial (a dict), whose thorax frame is not known.
     """
     from .model import resolve_model
     from .model.spec import load_spec, write_spec
@@ -410,6 +420,10 @@ def scale_model(model="das4_shoulder", body_mass_kg: float | None = None, *, sta
             mrep = {"height": dict(ratio=s, pairs=[], fallback=f"template stature {h_t:.3f} m from its humerus")}
     spec_s, report = apply_scaling(spec_t, factors, body_mass_kg, sex=sex, name=name, measurements=mrep,
                                    template_path=path, height_m=height_m)
+    if place_markers and static_trial is not None and not isinstance(static_trial, dict):
+        placement = _place_on_static(spec_s, static_trial, landmarks)
+        spec_s = replace(spec_s, markers=placement.markers, markers_placed_on=placement.source)
+        report = replace(report, placement=placement)
     if out is not None:
         out = Path(out)
         if out.suffix.lower() != ".toml":
@@ -418,6 +432,17 @@ def scale_model(model="das4_shoulder", body_mass_kg: float | None = None, *, sta
             raise MusclefitError(f"{out}: is the template model; write the scaled model to another file")
         write_spec(replace(spec_s, path=str(out)), out, _header(spec_t, report, path))
     return spec_s, report
+
+
+def _place_on_static(spec, path, landmarks=None):
+    """The subject's markers placed on ``spec`` at the static trial ``path``'s posture."""
+    from .ik import place_markers, read_landmarks
+    from .model.shoulder import ShoulderModel, build_functions
+
+    bare = replace(spec, markers={}, markers_placed_on="")  # the static posture from the bony landmarks
+    model = ShoulderModel(spec=bare, muscles=bare.muscles[:1], functions=build_functions(bare, bare.muscles[:1]))
+    inp = read_landmarks(model, path, landmarks=landmarks)
+    return place_markers(model, inp.positions, source=f"{Path(path).name} (static trial, {len(inp.time)} frames)")
 
 
 def apply_scaling(spec_t, factors: dict, body_mass_kg: float, *, sex: str = "male", name: str = "subject",
@@ -460,6 +485,7 @@ def apply_scaling(spec_t, factors: dict, body_mass_kg: float, *, sex: str = "mal
             spec_t.conoid_insertion) * sc,
         conoid_slack=spec_t.conoid_slack * 0.5 * (float(np.mean(S["clavicle"])) + float(np.mean(sc))),
         landmarks={k: (b, np.asarray(p) * S[b]) for k, (b, p) in spec_t.landmarks.items()},
+        markers={k: (b, np.asarray(p) * S[b]) for k, (b, p) in spec_t.markers.items()},
         muscles=muscles,
         description=f"{spec_t.description}; scaled to a subject of {body_mass_kg:g} kg by musclefit scale",
     )
@@ -545,7 +571,7 @@ def scale_command(args) -> int:
     try:
         spec, report = scale_model(args.model or "das4_shoulder", args.body_mass_kg, static_trial=args.static,
                                    sizes=sizes, height_m=args.height_m, sex=args.sex, name=args.name or out.stem,
-                                   out=tmp)
+                                   out=tmp, place_markers=not getattr(args, "no_place_markers", False))
         tmp.replace(out)
     except (MusclefitError, ModelFileError):
         raise

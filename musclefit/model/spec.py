@@ -20,7 +20,10 @@ in radians unless the key says ``_deg``, force in N):
     elbow and forearm joints carried by the humerus and the mass properties of ulna, radius
     and the lumped hand; ``default_elbow_flexion_rad``, ``default_pronation_rad``.
 ``[thorax_ellipsoid]``, ``[contact]`` (TS and AI contact points in the scapula frame),
-``[glenoid]``, ``[conoid]``, ``[reference_posture]``, ``[landmarks.<name>]``,
+``[glenoid]``, ``[conoid]``, ``[reference_posture]``, ``[landmarks.<name>]`` (bony landmarks:
+they define the ISB frames), ``[markers.<name>]`` (optional: the subject's markers placed on
+a static trial, ``bone`` and ``position_m`` as a landmark's, and ``placed_on``; inverse
+kinematics fits them in place of the landmarks of the same name; :mod:`musclefit.ik`),
 ``[[wrap]]``, ``[[muscle]]``.
 
 :func:`load_spec` validates everything on load and raises one :class:`ModelFileError`
@@ -47,6 +50,9 @@ JOINTS = ("SC", "AC", "GH")
 WRAP_TYPES = ("sphere", "cylinder", "ellipsoid")
 QUADRANTS = ("all", "x", "-x", "y", "-y", "z", "-z")
 PARAMETER_SETS = ("das4_calibrated", "barrientos2005", "osim")
+#: Names a ``[markers.<name>]`` table may have: the landmarks inverse kinematics fits
+#: (:data:`musclefit.ik.FITTED_LANDMARKS`).
+MARKER_NAMES = ("SC", "AC", "AA", "TS", "AI", "GH", "EL", "EM", "ELEM")
 
 
 @dataclass(frozen=True)
@@ -154,6 +160,11 @@ class ModelSpec:
     muscles: tuple[MuscleSpec, ...]
     extra: dict = field(default_factory=dict)
     topology: Topology = field(default_factory=das4_topology)
+    #: the subject's markers placed on a static trial (name -> (bone, position in the bone's
+    #: frame, m)); inverse kinematics fits them instead of the landmarks of the same name
+    markers: dict = field(default_factory=dict)
+    #: where ``markers`` were placed (the static trial and its frames)
+    markers_placed_on: str = ""
 
     def muscle_names(self) -> tuple[str, ...]:
         return tuple(m.name for m in self.muscles)
@@ -248,6 +259,9 @@ def write_spec(spec: ModelSpec, path: str | Path, header: str = "") -> None:
         L.append(f"{k} = {_num(v, 10)}")
     for k, (bone, pos) in spec.landmarks.items():
         L += ["", f"[landmarks.{k}]", f"bone = {_str(bone)}", f"position_m = {_vec(pos)}"]
+    for k, (bone, pos) in spec.markers.items():
+        L += ["", f"[markers.{k}]", "# the subject's marker, placed on a static trial (inverse kinematics fits it)",
+              f"bone = {_str(bone)}", f"position_m = {_vec(pos)}", f"placed_on = {_str(spec.markers_placed_on)}"]
     for w in spec.wraps.values():
         L += ["", "[[wrap]]", f"name = {_str(w.name)}", f"type = {_str(w.type)}", f"bone = {_str(w.bone)}",
               f"translation_m = {_vec(w.translation)}", f"rotation_xyz_rad = {_vec(w.rotation)}",
@@ -490,6 +504,17 @@ def _load(V: "_V", path: str, d) -> ModelSpec:
         w = f"landmark {k!r}"
         bone = V.str_(v, "bone", w, ALL_BONES)
         lm[k] = (bone, V.vec(v, "position_m", w))
+    markers, placed_on = {}, set()
+    for k, v in (d["markers"].items() if "markers" in d else ()):
+        w = f"[markers.{k}]"
+        if k not in MARKER_NAMES:
+            raise V.err(w, f"a marker is one of the landmarks inverse kinematics fits ({', '.join(MARKER_NAMES)})")
+        bone = V.str_(v, "bone", w, ("clavicle", "scapula", "humerus"))
+        pos = V.vec(v, "position_m", w)
+        if np.linalg.norm(pos) > 1.0:
+            raise V.err(w, f"position_m {np.asarray(pos).tolist()} is more than 1 m from the bone's origin; give metres")
+        markers[k] = (bone, pos)
+        placed_on.add(str(v["placed_on"]) if "placed_on" in v else "")
 
     wraps = {}
     for i, wd in enumerate(d.get("wrap", [])):
@@ -570,7 +595,7 @@ def _load(V: "_V", path: str, d) -> ModelSpec:
         conoid_insertion=V.vec(co, "insertion_scapula_m", "[conoid]"),
         conoid_slack=V.num(co, "slack_length_m", "[conoid]", positive=True),
         reference_posture=refp, landmarks=lm, wraps=wraps, muscles=tuple(muscles),
-        topology=das4_topology(tuple(contact)),
+        topology=das4_topology(tuple(contact)), markers=markers, markers_placed_on="; ".join(sorted(placed_on - {""})),
         extra={"lst_clamped_to_zero": tuple(m.get("tendonless_elements", ())),
                **({"calibration": str(m["calibration"]),
                    "calibrated_elements": tuple(m.get("calibrated_elements", ()))} if "calibration" in m else {}),
