@@ -164,6 +164,7 @@ def bench_placement_all(model) -> list[dict]:
         row = dict(trial=path.stem, frames=len(inp.time))
         pl = ik.choose_placement(model, inp, "opening")
         row["static_frames"] = pl.source.split("opening frames ")[1]
+        row["rigid_scapula"] = _rigid_scapula_gaps(model, pl.markers, inp.positions)
         for key, lp in (("bony", None), ("placed", pl.markers)):
             r = ik.inverse_kinematics(model, inp.positions, landmark_positions=lp)
             row[key] = dict(rms_median_mm=float(np.median(r.rms) * 1e3), rms_p95_mm=float(np.percentile(r.rms, 95) * 1e3),
@@ -171,6 +172,36 @@ def bench_placement_all(model) -> list[dict]:
                             jumps=int((r.status == "jump").sum()))
         out.append(row)
     return out
+
+
+def _rigid_scapula_gaps(model, markers: dict, pos: dict) -> dict:
+    """Where the measured markers put the scapula, with no chain: the placed AA, TS, AI fitted
+    rigidly (Kabsch) frame by frame, and the distance of its contact points TS and AI from the
+    thorax ellipsoid (outside > 0; along the normal, to first order) and of its AC centre from
+    SC against the clavicle's length. What IK on the closed chain cannot meet shows here."""
+    from musclefit import ik
+
+    ch = ik._chain(model, markers)
+    names = list(ik.FITTED_LANDMARKS)
+    A = np.array([ch.points[names.index(m)] for m in ("AA", "TS", "AI")])
+    B = np.stack([pos[m] for m in ("AA", "TS", "AI")], axis=1)  # (n, 3, 3)
+    a0, b0 = A.mean(0), np.nanmean(B, axis=1)
+    H = np.einsum("nki,kj->nij", B - b0[:, None], A - a0)
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(U @ Vt))
+    U[:, :, 2] *= d[:, None]
+    R = U @ Vt
+    o = b0 - np.einsum("nij,j->ni", R, a0)
+    P = o[:, None] + np.einsum("nij,kj->nki", R, ch.contact)
+    u = (P - ch.centre) / ch.radii
+    grad = 2.0 * u / ch.radii
+    gap = (np.sum(u * u, -1) - 1.0) / np.linalg.norm(grad, axis=-1)  # first-order distance
+    ok = np.all(np.isfinite(gap), axis=1)
+    gap, o = gap[ok], o[ok]
+    clav = np.linalg.norm(o - ch.loc[0], axis=1) - np.linalg.norm(ch.loc[1])
+    return dict(gap_p5_mm=float(np.percentile(gap, 5) * 1e3), gap_p95_mm=float(np.percentile(gap, 95) * 1e3),
+                gap_abs_median_mm=float(np.median(np.abs(gap)) * 1e3),
+                clavicle_abs_p95_mm=float(np.percentile(np.abs(clav), 95) * 1e3))
 
 
 def _marker_isb_angles(model, markers: dict, q: np.ndarray) -> np.ndarray:
@@ -275,13 +306,20 @@ def markdown(res: dict) -> str:
     if res.get("placement_all"):
         L += ["## Bony landmarks against placed markers, every shipped trial", "",
               "| trial | frames | static frames used | bony: RMS median / 95 % / max [mm], flagged | placed: RMS median "
-              "/ 95 % / max [mm], flagged |", "|---|---|---|---|---|"]
+              "/ 95 % / max [mm], flagged | markers' rigid scapula: TS/AI gap 5 % / 95 % [mm], SC-AC minus clavicle "
+              "95 % of abs [mm] |", "|---|---|---|---|---|---|"]
         for t in res["placement_all"]:
-            b, p = t["bony"], t["placed"]
+            b, p, g = t["bony"], t["placed"], t["rigid_scapula"]
             L.append(f"| {t['trial']} | {t['frames']} | {t['static_frames']} | {b['rms_median_mm']:.1f} / "
                      f"{b['rms_p95_mm']:.1f} / {b['rms_max_mm']:.1f}, {b['flagged']} | {p['rms_median_mm']:.1f} / "
-                     f"{p['rms_p95_mm']:.1f} / {p['rms_max_mm']:.1f}, {p['flagged']} |")
-        L.append("")
+                     f"{p['rms_p95_mm']:.1f} / {p['rms_max_mm']:.1f}, {p['flagged']} | {g['gap_p5_mm']:.0f} / "
+                     f"{g['gap_p95_mm']:.0f}, {g['clavicle_abs_p95_mm']:.0f} |")
+        L += ["", "The last column is where the markers themselves put the scapula, without the chain: the placed "
+              "AA, TS, AI fitted rigidly each frame. Its contact points then lie that far inside (< 0) or outside the "
+              "thorax ellipsoid, and its AC centre that far from the clavicle's reach. IK holds TS and AI on the "
+              "ellipsoid and AC on the clavicle, so those frames cannot fit: the residual is the markers' disagreement "
+              "with a rigid scapula gliding on DAS4's ellipsoid (skin or tracker motion over the scapula, and a thorax "
+              "that is not the subject's), not a solver failure.", ""]
     L += [
         "## Round trips (ABD01 postures, rhythm girdle on the ellipsoid)", "",
         "| landmarks | noise [mm] | frames/s wall / CPU | posture error RMS [deg] clavicle / scapula / humerus | "
