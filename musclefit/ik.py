@@ -1335,6 +1335,22 @@ class IKInput:
     mapping: dict
     thorax_rotation: np.ndarray
 
+    def at_times(self, time: np.ndarray) -> "IKInput":
+        """The frames at ``time`` (s; e.g. a motion made from a part, or every k-th frame,
+        of this file), matched to within 1e-6 of the step; an error names a time the file
+        does not have."""
+        t = np.asarray(time, float)
+        if t.shape == self.time.shape and np.array_equal(t, self.time):
+            return self
+        tol = 1e-6 * (float(np.median(np.diff(self.time))) if self.time.size > 1 else 1.0)
+        k = np.clip(np.searchsorted(self.time, t - tol), 0, max(self.time.size - 1, 0))
+        bad = np.flatnonzero(~(np.abs(self.time[k] - t) <= tol)) if self.time.size else np.arange(t.size)
+        if bad.size:
+            raise MotionDataError(f"{self.source}: the motion's frame at t = {t[bad[0]]:g} s is not a frame of this "
+                                  "landmark file; IK fits the file's own frames (give the file, or a part of it)")
+        return IKInput({n: v[k] for n, v in self.positions.items()}, self.time[k], self.rows[k], self.source,
+                       self.units, self.mapping, self.thorax_rotation[k])
+
 
 def read_landmarks(model, path: str | os.PathLike, *, landmarks: Mapping[str, str] | None = None,
                    ignore=()) -> IKInput:

@@ -315,9 +315,10 @@ def _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz, first_frame=0,
             raise MotionDataError(f"{motion.source}: --girdle ik fits the model to landmarks: give the .trc or .c3d "
                                   "landmark file itself (this motion has bone angles only)")
         inp = read_landmarks(model, src)
-        placed = choose_placement(model, inp, markers)
-        ik = inverse_kinematics(model, inp.positions, landmark_positions=None if placed is None else placed.markers,
-                                placement=placed, time=inp.time, rows=inp.rows, source=inp.source)
+        placed = choose_placement(model, inp, markers)  # on the file's own opening frames
+        sub = inp.at_times(np.asarray(motion.time, float))  # the motion's frames (it may be a part of the file)
+        ik = inverse_kinematics(model, sub.positions, landmark_positions=None if placed is None else placed.markers,
+                                placement=placed, time=sub.time, rows=sub.rows, source=sub.source)
         if ik.n_frames != motion.n_frames:
             raise MotionDataError(f"{src}: IK gave {ik.n_frames} frames for a motion of {motion.n_frames}")
         R = ik.rotations

@@ -114,7 +114,9 @@ def shipped(model):
     for name in ("FLX01", "ABD01"):
         for dec in (1, 2):
             tr = seth_trial(name, dec)
-            fr, _ = frames_from_motion(model, tr["motion"])
+            # the ISB angles straight from the landmarks (what these checks of the recordings' filtering
+            # were measured on; the default for a .trc is now IK on placed markers)
+            fr, _ = frames_from_motion(model, tr["motion"], girdle="measured")
             out[name, dec] = (tr["motion"], fr)
     return out
 

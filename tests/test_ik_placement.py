@@ -276,3 +276,53 @@ def test_trc_with_angles_only_girdle_unchanged(model):
         warnings.simplefilter("error", ik.MarkerPlacementWarning)
         res = musclefit.solve_motion(model, musclefit.read_motion(csv)[:20])
     assert res.metadata["girdle"] == "measured" and res.metadata["ik"] is None
+
+
+# --------------------------------------------------------------------------- bad static trials
+def _blank_marker(path, marker: str):
+    """The static trial with every cell of ``marker`` empty (a marker never seen)."""
+    lines = path.read_text().splitlines(True)
+    names = lines[3].rstrip("\n").split("\t")
+    col = names.index(marker)
+    out = lines[:5]
+    for ln in lines[5:]:
+        cells = ln.rstrip("\n").split("\t")
+        cells[col:col + 3] = ["", "", ""]
+        out.append("\t".join(cells) + "\n")
+    path.write_text("".join(out))
+    return path
+
+
+def test_bad_static_trials_are_named(model, tmp_path, capsys):
+    from musclefit.cli import main
+
+    static = _blank_marker(static_trial(tmp_path), "ts")
+    inp = ik.read_landmarks(model, ABD01_TRC)
+    with pytest.raises(MotionDataError, match="static.trc.*TS.*every frame|static.trc.*every frame.*TS"):
+        ik.choose_placement(model, inp, static)
+    rc = main(["solve", str(ABD01_TRC), "-o", str(tmp_path / "r.csv"), "-q", "--markers", str(static)])
+    err = capsys.readouterr().err
+    assert rc != 0 and "static.trc" in err and "Traceback" not in err
+    assert not (tmp_path / "r.csv").exists()
+    # a static trial whose markers move: the opening window is gone, and so is the default's placement
+    moving = ik.IKInput({k: v[450:] for k, v in inp.positions.items()}, inp.time[450:], inp.rows[450:], inp.source,
+                        inp.units, inp.mapping, inp.thorax_rotation[450:])
+    with pytest.warns(ik.MarkerPlacementWarning):
+        assert ik.choose_placement(model, moving) is None
+
+
+def test_part_of_a_trc_is_fitted_on_its_own_frames(model):
+    """A motion made of every other frame, or a part, of a .trc: IK fits those frames (the
+    markers placed on the file's opening frames all the same)."""
+    import musclefit
+    from musclefit.kinematics import motion_kinematics
+
+    whole = musclefit.read_motion(ABD01_TRC)
+    for part in (whole[::2], whole[400:600]):
+        kin = motion_kinematics(model, part)
+        assert kin.girdle == "ik" and kin.ik.n_frames == part.n_frames
+        assert np.array_equal(kin.ik.time, part.time)
+        assert kin.ik.placement.source.startswith("ABD01.trc, opening frames (lines 6-106")
+    inp = ik.read_landmarks(model, ABD01_TRC)
+    with pytest.raises(MotionDataError, match=r"t = 0.005 s is not a frame of this landmark file"):
+        inp.at_times(np.array([0.0, 0.005]))

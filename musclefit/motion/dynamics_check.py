@@ -507,7 +507,9 @@ def check_trial(model, name: str, *, decimate: int = 1, cutoffs=(6.0, "auto"), o
 
     tr = seth_trial(name, decimate)
     motion = tr["motion"]
-    frames, _ = frames_from_motion(model, motion, hand_load_kg=tr["hand_load_kg"])
+    # the girdle as the landmarks give it (ISB angles straight from them), as this check was
+    # built: it is about the derivatives' filter, not the fit of the model to the markers
+    frames, _ = frames_from_motion(model, motion, girdle="measured", hand_load_kg=tr["hand_load_kg"])
     auto, info = rotation_cutoff(frames.R, motion.time)
     Q = lab_rotation(model, motion)
     out = {"trial": name, "rate_hz": tr["rate"], "frames": motion.n_frames, "hand_load_kg": tr["hand_load_kg"],
