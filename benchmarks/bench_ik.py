@@ -297,7 +297,7 @@ def markdown(res: dict) -> str:
                   f"{t['trial']} {t['placement_s'] * 1e3:.0f} ms" for t in pls) + "; markers moved by " + "; ".join(
                   f"{t['trial']}: " + ", ".join(f"{k} {v:.0f}" for k, v in t["moved_mm"].items()) + " mm"
                   for t in pls) + ".", ""]
-    L += ["The DAS4 model is not the subject's (unscaled, and its bony AA, TS, AI lie 20-45 mm from the trials' "
+    L += ["The DAS4 model is not the subject's (unscaled, and its bony AA, TS, AI lie 20-60 mm from the trials' "
           "markers). Fitting the bony landmarks, every frame exceeds the default 20 mm threshold, and in the "
           "abductions two scapula postures some 30-60 deg apart fit about equally well at a few frames, where the "
           "fit goes over from one to the other (status `jump`). With placed markers the static frames fit to the "

@@ -87,7 +87,7 @@ scaled to the subject: what differs in size shows in the residuals (give a scale
 **Markers and landmarks.** What is fitted are the model's *markers*: its bony landmarks,
 unless its file places the subject's markers (``[markers.<name>]``, written by ``musclefit
 scale --static``) or the caller gives them (``landmark_positions``). Skin markers, or a
-tracker's virtual landmarks, sit centimetres from the bony landmarks (20-45 mm over DAS4's AA,
+tracker's virtual landmarks, sit centimetres from the bony landmarks (20-60 mm over DAS4's AA,
 TS and AI on the Seth 2019 trials), and fitting the bony landmarks to them bends the posture to
 absorb the offset. :func:`place_markers` places the markers on a static trial as OpenSim's
 MarkerPlacer does (:class:`MarkerPlacement`), and :func:`choose_placement` decides, for a
@@ -1464,7 +1464,7 @@ class MarkerPlacement:
     markers are the model's *virtual* markers, kept apart from its bony landmarks: those still
     define the ISB frames, the contact points and everything else of the model. Skin markers,
     or a tracker's virtual landmarks, sit centimetres from the bony landmarks they stand for
-    (over DAS4's AA, TS and AI, 20-45 mm on the Seth 2019 trials); fitting the bony landmarks
+    (over DAS4's AA, TS and AI, 20-60 mm on the Seth 2019 trials); fitting the bony landmarks
     to them bends the posture to absorb that offset.
 
     Attributes

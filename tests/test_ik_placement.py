@@ -19,7 +19,7 @@ from musclefit.sources import SETH_MARKERS
 ABD01_TRC = SETH_MARKERS / "ABD01.trc"
 SETH_SET = ("AA", "TS", "AI", "GH", "EL", "ELEM")
 #: skin-marker offsets from the bony landmarks in their bones' frames (m): of the size the
-#: Seth 2019 trials show (20-45 mm), in every direction
+#: Seth 2019 trials show (20-60 mm), in every direction
 OFFSETS = {"AA": (0.012, 0.018, -0.025), "TS": (-0.01, 0.02, 0.03), "AI": (0.02, -0.015, 0.028),
            "GH": (0.0, 0.022, 0.015), "EL": (0.01, -0.008, 0.012), "ELEM": (-0.006, 0.004, 0.018)}
 

@@ -39,14 +39,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from musclefit.crosscheck._child import child_env, run_child
 from musclefit.crosscheck._sto import read_storage
-from musclefit.errors import (
-    BackendError,
-    ModelFileError,
-    MotionDataError,
-    MusclefitError,
-    ProblemError,
-)
+from musclefit.errors import ProblemError
 
 __all__ = [
     "opensim_available",
@@ -58,19 +53,7 @@ __all__ = [
 ]
 
 _MODULE = "musclefit.crosscheck.opensim_ref"
-_ERROR_PREFIX = "MUSCLEFIT_ERROR "
-_ERROR_KINDS = {
-    cls.__name__: cls
-    for cls in (MusclefitError, ModelFileError, MotionDataError, ProblemError, BackendError)
-}
-
-
-def _child_env() -> dict[str, str]:
-    """Environment for the child: make this copy of musclefit importable there."""
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
+_child_env = child_env  # the name the other modules import
 
 
 @lru_cache(maxsize=1)
@@ -101,27 +84,7 @@ def run_opensim_command(args: Sequence[str], timeout: float | None = None,
     tail of the child's output.
     """
     cmd = [sys.executable, "-m", _MODULE, *map(str, args)]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
-                              cwd=cwd, env=_child_env())
-    except subprocess.TimeoutExpired as exc:
-        raise BackendError(
-            f"OpenSim command `{' '.join(cmd[2:5])}` did not finish within {timeout} s."
-        ) from exc
-    for line in proc.stderr.splitlines():
-        if line.startswith(_ERROR_PREFIX):
-            info = json.loads(line[len(_ERROR_PREFIX):])
-            raise _ERROR_KINDS.get(info.get("kind"), MusclefitError)(info["message"])
-    if proc.returncode != 0:
-        tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
-        raise BackendError(
-            f"OpenSim command `{' '.join(cmd[2:5])}` failed (exit status "
-            f"{proc.returncode}):\n{tail}"
-        )
-    lines = [ln for ln in proc.stdout.strip().splitlines() if ln.startswith("{")]
-    if not lines:
-        raise BackendError(f"OpenSim command `{' '.join(cmd[2:5])}` printed no JSON summary.")
-    return json.loads(lines[-1])
+    return run_child(cmd, f"OpenSim command `{' '.join(cmd[2:5])}`", timeout=timeout, cwd=cwd)
 
 
 def _postures_as_dicts(coord_names: Sequence[str] | None,

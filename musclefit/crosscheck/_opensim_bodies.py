@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -48,17 +47,10 @@ from typing import Any
 
 import numpy as np
 
-from musclefit.errors import (
-    BackendError,
-    ModelFileError,
-    MotionDataError,
-    MusclefitError,
-    ProblemError,
-)
+from musclefit.crosscheck._child import reply, reply_error, run_child
+from musclefit.errors import BackendError, ModelFileError, MotionDataError, MusclefitError
 
-ERROR_PREFIX = "MUSCLEFIT_ERROR "
 MODULE = "musclefit.crosscheck._opensim_bodies"
-_KINDS = {c.__name__: c for c in (MusclefitError, ModelFileError, MotionDataError, ProblemError, BackendError)}
 
 
 # ------------------------------------------------------------------------------- child side
@@ -208,21 +200,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         out.parent.mkdir(parents=True, exist_ok=True)
         np.savez_compressed(out, **res)
     except MusclefitError as exc:
-        print(ERROR_PREFIX + json.dumps({"kind": type(exc).__name__, "message": str(exc)}), file=sys.stderr)
-        return 2
-    print(json.dumps({"command": "bodies", "out": str(Path(args.out).resolve()), "n_postures": len(data),
-                      "wall_time_s": round(float(res["wall_time_s"]), 4)}))
-    return 0
+        return reply_error(exc)
+    return reply({"command": "bodies", "out": str(Path(args.out).resolve()), "n_postures": len(data),
+                  "wall_time_s": round(float(res["wall_time_s"]), 4)})
 
 
 # ------------------------------------------------------------------------------ caller side
-def _child_env() -> dict[str, str]:
-    env = dict(os.environ)
-    root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    return env
-
-
 def opensim_body_poses(model_path: str | os.PathLike, postures: Sequence[Mapping[str, float]],
                        muscles: Sequence[str] | None = None, wraps: bool = True,
                        timeout: float | None = None) -> dict[str, Any]:
@@ -240,18 +223,7 @@ def opensim_body_poses(model_path: str | os.PathLike, postures: Sequence[Mapping
             cmd += ["--muscles", *muscles]
         if not wraps:
             cmd.append("--no-wraps")
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=_child_env(),
-                                  check=False)
-        except subprocess.TimeoutExpired as exc:
-            raise BackendError(f"{MODULE} did not finish within {timeout} s") from exc
-        for line in proc.stderr.splitlines():
-            if line.startswith(ERROR_PREFIX):
-                info = json.loads(line[len(ERROR_PREFIX):])
-                raise _KINDS.get(info.get("kind"), MusclefitError)(info["message"])
-        if proc.returncode != 0:
-            tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
-            raise BackendError(f"{MODULE} failed (exit status {proc.returncode}):\n{tail}")
+        run_child(cmd, MODULE, timeout=timeout, summary=False)
         with np.load(out) as data:
             res: dict[str, Any] = {}
             for key in data.files:

@@ -20,16 +20,15 @@ import argparse
 import json
 import math
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from musclefit.crosscheck._child import reply, reply_error, run_child
 from musclefit.errors import BackendError, ModelFileError, MotionDataError, MusclefitError
 
-ERROR_PREFIX = "MUSCLEFIT_ERROR "
 MODULE = "musclefit.crosscheck._opensim_ik"
 
 #: Markers of the Seth 2019 model read back at the IK solution (ISB frames need EpM, which
@@ -57,8 +56,6 @@ def opensim_inverse_kinematics(model_path, trc_path, out_dir, *, t0: float | Non
         ``tracked``: the markers IK fitted; ``wall_time_s``: the tool's run (s);
         ``constraint_error``: the largest AC point-constraint violation (m) at the solution.
     """
-    from musclefit.crosscheck import _ERROR_KINDS, _child_env
-
     out_dir = Path(out_dir).resolve()
     out_dir.mkdir(parents=True, exist_ok=True)
     name = name or Path(trc_path).stem
@@ -72,21 +69,7 @@ def opensim_inverse_kinematics(model_path, trc_path, out_dir, *, t0: float | Non
         cmd += ["--weights", json.dumps({str(k): float(v) for k, v in weights.items()})]
     if replay is not None:
         cmd += ["--replay", str(Path(replay).resolve())]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=_child_env())
-    except subprocess.TimeoutExpired as exc:
-        raise BackendError(f"OpenSim inverse kinematics of {trc_path} did not finish within {timeout} s") from exc
-    for line in proc.stderr.splitlines():
-        if line.startswith(ERROR_PREFIX):
-            info = json.loads(line[len(ERROR_PREFIX):])
-            raise _ERROR_KINDS.get(info.get("kind"), MusclefitError)(info["message"])
-    if proc.returncode != 0:
-        tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
-        raise BackendError(f"OpenSim inverse kinematics failed (exit status {proc.returncode}):\n{tail}")
-    lines = [ln for ln in proc.stdout.strip().splitlines() if ln.startswith("{")]
-    if not lines:
-        raise BackendError("OpenSim inverse kinematics printed no JSON summary")
-    summary = json.loads(lines[-1])
+    summary = run_child(cmd, f"OpenSim inverse kinematics of {trc_path}", timeout=timeout)
     with np.load(summary["npz"], allow_pickle=False) as d:
         coords = [str(c) for c in d["coordinate_names"]]
         mk = [str(c) for c in d["marker_names"]]
@@ -319,13 +302,8 @@ def main(argv=None) -> int:
                       json.loads(a.weights) if a.weights else {}, a.markers,
                       Path(a.replay) if a.replay else None)
     except MusclefitError as exc:
-        sys.stdout.flush()
-        print(ERROR_PREFIX + json.dumps({"kind": type(exc).__name__, "message": str(exc)}), file=sys.stderr,
-              flush=True)
-        return 2
-    sys.stdout.flush()
-    print(json.dumps(summary), flush=True)
-    return 0
+        return reply_error(exc)
+    return reply(summary)
 
 
 if __name__ == "__main__":

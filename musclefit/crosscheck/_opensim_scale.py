@@ -49,14 +49,12 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
 import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 _MODULE = "musclefit.crosscheck._opensim_scale"
-_ERROR_PREFIX = "MUSCLEFIT_ERROR "
 
 
 # ---------------------------------------------------------------------------------------
@@ -111,30 +109,13 @@ def opensim_scale(request: Mapping[str, Any], timeout: float | None = 600) -> di
     musclefit.errors.BackendError
         When the child fails or OpenSim reports that scaling failed.
     """
-    from musclefit.crosscheck import _child_env  # the same PYTHONPATH rule as the other children
-    from musclefit.errors import BackendError, ModelFileError, MotionDataError, MusclefitError
+    from musclefit.crosscheck._child import run_child
 
     out_dir = Path(request["out_dir"])
     out_dir.mkdir(parents=True, exist_ok=True)
     req_path = out_dir / "request.json"
     req_path.write_text(json.dumps(dict(request), indent=1))
-    cmd = [sys.executable, "-m", _MODULE, str(req_path)]
-    try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=_child_env())
-    except subprocess.TimeoutExpired as exc:
-        raise BackendError(f"OpenSim ScaleTool did not finish within {timeout} s") from exc
-    kinds = {c.__name__: c for c in (MusclefitError, ModelFileError, MotionDataError, BackendError)}
-    for line in proc.stderr.splitlines():
-        if line.startswith(_ERROR_PREFIX):
-            info = json.loads(line[len(_ERROR_PREFIX):])
-            raise kinds.get(info.get("kind"), MusclefitError)(info["message"])
-    if proc.returncode != 0:
-        tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
-        raise BackendError(f"OpenSim ScaleTool child failed (exit status {proc.returncode}):\n{tail}")
-    lines = [ln for ln in proc.stdout.strip().splitlines() if ln.startswith("{")]
-    if not lines:
-        raise BackendError("OpenSim ScaleTool child printed no JSON summary")
-    summary = json.loads(lines[-1])
+    summary = run_child([sys.executable, "-m", _MODULE, str(req_path)], "OpenSim ScaleTool", timeout=timeout)
     result = json.loads(Path(summary["result"]).read_text())
     result.update({k: summary[k] for k in ("setup", "scaled_model", "scale_set", "log")})
     return result
@@ -467,6 +448,7 @@ def run(req: Mapping[str, Any]) -> dict[str, Any]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Child entry point: ``python -m musclefit.crosscheck._opensim_scale REQUEST.json``."""
+    from musclefit.crosscheck._child import reply, reply_error
     from musclefit.errors import MusclefitError
 
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -477,13 +459,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         req = json.loads(Path(argv[0]).read_text())
         summary = run(req)
     except MusclefitError as exc:
-        sys.stdout.flush()
-        print(_ERROR_PREFIX + json.dumps({"kind": type(exc).__name__, "message": str(exc)}),
-              file=sys.stderr, flush=True)
-        return 2
-    sys.stdout.flush()
-    print(json.dumps(summary), flush=True)
-    return 0
+        return reply_error(exc)
+    return reply(summary)
 
 
 if __name__ == "__main__":

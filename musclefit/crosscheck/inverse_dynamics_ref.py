@@ -48,10 +48,9 @@ from pathlib import Path
 
 import numpy as np
 
+from musclefit.crosscheck._child import reply, reply_error
 from musclefit.crosscheck._sto import read_storage
 from musclefit.errors import BackendError, ModelFileError, MotionDataError, MusclefitError
-
-ERROR_PREFIX = "MUSCLEFIT_ERROR "
 
 
 def _opensim():
@@ -208,11 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         summary = run(json.loads(Path(argv[0]).read_text()))
     except MusclefitError as exc:
-        sys.stdout.flush()
-        print(ERROR_PREFIX + json.dumps({"kind": type(exc).__name__, "message": str(exc)}), file=sys.stderr, flush=True)
-        return 2
-    print(json.dumps(summary), flush=True)
-    return 0
+        return reply_error(exc)
+    return reply(summary)
 
 
 if __name__ == "__main__":

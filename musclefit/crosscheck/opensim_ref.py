@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from musclefit.crosscheck._child import reply, reply_error
 from musclefit.crosscheck._sto import read_storage
 from musclefit.errors import (
     BackendError,
@@ -55,8 +56,6 @@ from musclefit.errors import (
     MusclefitError,
     ProblemError,
 )
-
-ERROR_PREFIX = "MUSCLEFIT_ERROR "
 
 #: Decimal places kept for posture values written by ``random-postures`` (1e-6 rad is
 #: 6e-5 deg, far below any posture difference that matters, and keeps the file diffable).
@@ -958,13 +957,8 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.summary).parent.mkdir(parents=True, exist_ok=True)
             Path(args.summary).write_text(json.dumps(summary, indent=1) + "\n")
     except MusclefitError as exc:
-        sys.stdout.flush()
-        print(ERROR_PREFIX + json.dumps({"kind": type(exc).__name__, "message": str(exc)}),
-              file=sys.stderr, flush=True)
-        return 2
-    sys.stdout.flush()
-    print(json.dumps(summary), flush=True)
-    return 0
+        return reply_error(exc)
+    return reply(summary)
 
 
 if __name__ == "__main__":

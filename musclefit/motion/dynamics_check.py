@@ -413,12 +413,10 @@ def opensim_inverse_dynamics(ik_path, cutoff_hz: float, *, model_path=None, deci
         OpenSim is missing or failed (the message has the tail of its output).
     """
     import json
-    import subprocess
     import sys
     import tempfile
 
-    from ..crosscheck import _child_env
-    from ..errors import BackendError
+    from ..crosscheck._child import run_child
     from ..sources import SETH_OSIM
 
     model_path = Path(model_path) if model_path is not None else SETH_OSIM
@@ -428,17 +426,10 @@ def opensim_inverse_dynamics(ik_path, cutoff_hz: float, *, model_path=None, deci
                "cutoff_hz": float(cutoff_hz), "decimate": int(decimate), "hold": list(hold)}
         (Path(tmp) / "request.json").write_text(json.dumps(req))
         cmd = [sys.executable, "-m", "musclefit.crosscheck.inverse_dynamics_ref", str(Path(tmp) / "request.json")]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=tmp, env=_child_env())
-        except subprocess.TimeoutExpired as exc:
-            raise BackendError(f"OpenSim inverse dynamics of {ik_path} did not finish within {timeout} s") from exc
-        if proc.returncode != 0:
-            tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
-            raise BackendError(f"OpenSim inverse dynamics of {ik_path} failed (exit status {proc.returncode}):\n{tail}")
-        lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("{")]
+        summary = run_child(cmd, f"OpenSim inverse dynamics of {ik_path}", timeout=timeout, cwd=tmp)
         with np.load(req["out"]) as data:
             out = {k: data[k] for k in data.files}
-    out["summary"] = json.loads(lines[-1]) if lines else {}
+    out["summary"] = summary
     return out
 
 
