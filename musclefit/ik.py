@@ -1620,5 +1620,8 @@ def choose_placement(model, inp: "IKInput", placement: str | os.PathLike = "auto
                f"{inp.time[0]:.2f}-{inp.time[stop - 1]:.2f} s)")
         return place_markers(model, {k: v[:stop] for k, v in inp.positions.items()}, source=src)
     p = Path(placement)
+    if not p.exists():
+        raise MotionDataError(f"{p}: no such file; the markers to fit are auto, opening, model or a static trial "
+                              "file (.trc or .c3d) to place them on")
     static = read_landmarks(model, p)
     return place_markers(model, static.positions, source=f"{p.name} (static trial, {len(static.time)} frames)")
