@@ -434,7 +434,7 @@ def coordinates_from_rotations(model, R: np.ndarray) -> np.ndarray:
     reference posture) is kept, every angle within :math:`\\pm\\pi` of its range's middle.
     At gimbal lock (GH_z = 0) the third angle is 0.
     """
-    from scipy.spatial.transform import Rotation
+    from .spatial import davenport
 
     R = np.asarray(R, float)
     if R.ndim == 3:
@@ -448,7 +448,7 @@ def coordinates_from_rotations(model, R: np.ndarray) -> np.ndarray:
         sl = slice(3 * jt, 3 * jt + 3)
         lo, hi = ch.ranges[sl, 0], ch.ranges[sl, 1]
         mid = 0.5 * (lo + hi)
-        a = Rotation.from_matrix(rel[jt]).as_davenport(axes, "intrinsic", suppress_warnings=True)
+        a = davenport(rel[jt], axes)
         cands = []
         for alt in (a, a + np.array([np.pi, 0.0, np.pi])):
             # the second angle of the other solution: whichever of -t2 and pi - t2 (mod the
@@ -876,9 +876,14 @@ class IKResult(FlaggedFrames):
     def table(self):
         """One row per frame: time, the coordinates (rad), ``ik.rms``, ``ik.max`` (m),
         ``ik.max_marker``, ``ik.flagged``, ``ik.status``, ``ik.jump_deg``, ``ik.iterations``,
-        ``ik.error.<landmark>`` (m), ``st.ts.gap``, ``st.ai.gap`` (m), ``ik.note``."""
+        ``ik.error.<landmark>`` (m), ``st.ts.gap``, ``st.ai.gap`` (m), ``ik.note`` (a pandas
+        table of :meth:`columns`)."""
         import pandas as pd
 
+        return pd.DataFrame(self.columns())
+
+    def columns(self) -> dict:
+        """The columns of :meth:`table` as numpy arrays, in its order (no pandas)."""
         cols = {"time": self.time}
         for k, c in enumerate(self.coordinate_names):
             cols[c] = self.coordinates[:, k]
@@ -890,7 +895,7 @@ class IKResult(FlaggedFrames):
         cols["st.ts.gap"] = self.contact_gaps[:, 0]
         cols["st.ai.gap"] = self.contact_gaps[:, 1]
         cols["ik.note"] = self.note
-        return pd.DataFrame(cols)
+        return cols
 
     def summary(self) -> str:
         """A few lines for a terminal."""
@@ -1616,7 +1621,8 @@ def choose_placement(model, inp: "IKInput", placement: str | os.PathLike = "auto
                           "scaled with one (musclefit scale --static)", MarkerPlacementWarning, stacklevel=2)
             return None
         name = Path(inp.source).name
-        src = (f"{name}, opening frames (lines {int(inp.rows[0])}-{int(inp.rows[stop - 1])}, "
+        unit = "frames" if name.lower().endswith(".c3d") else "lines"  # a .c3d's rows are its frame numbers
+        src = (f"{name}, opening frames ({unit} {int(inp.rows[0])}-{int(inp.rows[stop - 1])}, "
                f"{inp.time[0]:.2f}-{inp.time[stop - 1]:.2f} s)")
         return place_markers(model, {k: v[:stop] for k, v in inp.positions.items()}, source=src)
     p = Path(placement)

@@ -299,12 +299,10 @@ class RowBuilder:
         self.ik_columns: dict = {}
         self.ik_notes = None
         if kin.ik is not None:  # the fit of every frame: RMS and largest marker error, per-marker errors, flags
-            import pandas as pd
-
-            it = kin.ik.table()
-            self.ik_columns = {c: it[c].to_numpy(dtype=float) for c in it.columns if c.startswith("ik.") and (
-                pd.api.types.is_numeric_dtype(it[c]) or pd.api.types.is_bool_dtype(it[c]))}
-            bad = it["ik.flagged"].to_numpy(bool)
+            it = kin.ik.columns()
+            self.ik_columns = {c: np.asarray(v, dtype=float) for c, v in it.items()
+                               if c.startswith("ik.") and np.asarray(v).dtype.kind in "biuf"}
+            bad = np.asarray(it["ik.flagged"], bool)
             self.ik_notes = np.where(bad, [f"IK fit flagged ({st}): marker RMS {r * 1000:.1f} mm"
                                            for st, r in zip(it["ik.status"], it["ik.rms"])], "")
 

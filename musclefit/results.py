@@ -722,6 +722,13 @@ class SummaryStats:
                      f"(used: {', '.join(m.get('backends_used', []))}), mode {m.get('mode')}, girdle {m.get('girdle')}")
         lines.append(f"solve time: {wall:.2f} s ({n / wall:.0f} frames/s; building the frames and solving them, "
                      "not reading, model loading or start-up)")
+        ik = m.get("ik")
+        if isinstance(ik, dict):
+            pl = ik.get("placement")
+            fitted = f"markers placed on {pl['source']}" if isinstance(pl, dict) else str(ik.get("markers"))
+            lines.append(f"landmark IK: {fitted}; marker RMS per frame median {ik.get('rms_median_mm', float('nan')):.1f}"
+                         f" mm, max {ik.get('rms_max_mm', float('nan')):.1f} mm; {ik.get('flagged', 0)} frame(s) above "
+                         f"{ik.get('threshold_mm', float('nan')):g} mm flagged (column ik.flagged)")
         cut = m.get("cutoff")
         if isinstance(cut, dict) and cut.get("cutoff_hz") is not None:
             how = ("residual analysis" + (f"; data pre-filtered, analysed at {cut['effective_rate_hz']:.0f} Hz"

@@ -85,6 +85,8 @@ numpy): :func:`ca_rot_x`, :func:`ca_rot_y`, :func:`ca_rot_z`, :func:`ca_elementa
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 __all__ = [
@@ -360,6 +362,81 @@ def axis_angle(axis, angle) -> np.ndarray:
     s = np.sin(t)[..., None, None]
     c = (1 - np.cos(t))[..., None, None]
     return np.eye(3) + s * K + c * (K @ K)
+
+
+def quaternions(rotations) -> np.ndarray:
+    """Unit quaternions (..., 4), scalar last (x, y, z, w), of rotation matrices (..., 3, 3).
+
+    The branch-free choice of the largest of the trace and the diagonal (Shepperd 1978), as
+    :meth:`scipy.spatial.transform.Rotation.from_matrix` makes it for proper rotations."""
+    R = np.asarray(rotations, dtype=float)
+    shape = R.shape[:-2]
+    R = R.reshape(-1, 3, 3)
+    n = R.shape[0]
+    tr = np.trace(R, axis1=1, axis2=2)
+    dec = np.column_stack([R[:, 0, 0], R[:, 1, 1], R[:, 2, 2], tr])
+    choice = np.argmax(dec, axis=1)
+    q = np.empty((n, 4))
+    m = choice == 3
+    q[m, 0] = R[m, 2, 1] - R[m, 1, 2]
+    q[m, 1] = R[m, 0, 2] - R[m, 2, 0]
+    q[m, 2] = R[m, 1, 0] - R[m, 0, 1]
+    q[m, 3] = 1.0 + tr[m]
+    for i in range(3):
+        m = choice == i
+        if not m.any():
+            continue
+        j, k = (i + 1) % 3, (i + 2) % 3
+        q[m, i] = 1.0 - tr[m] + 2.0 * R[m, i, i]
+        q[m, j] = R[m, j, i] + R[m, i, j]
+        q[m, k] = R[m, k, i] + R[m, i, k]
+        q[m, 3] = R[m, k, j] - R[m, j, k]
+    q /= np.linalg.norm(q, axis=1)[:, None]
+    return q.reshape(*shape, 4)
+
+
+def davenport(rotations, axes) -> np.ndarray:
+    r"""Intrinsic Davenport angles (..., 3) of rotations (..., 3, 3) about ``axes`` (3, 3), rows
+    :math:`n_1, n_2, n_3` with :math:`n_1 \perp n_2` and :math:`n_2 \perp n_3`:
+    :math:`R = R(n_1, \theta_1) R(n_2, \theta_2) R(n_3, \theta_3)`, each angle in
+    :math:`[-\pi, \pi)`, :math:`\theta_2 - \lambda \in [0, \pi]` (:math:`\lambda` the angle of
+    :math:`n_3` from :math:`n_1` about :math:`n_1 \times n_2`); at the gimbal lock (the second
+    rotation 0 or :math:`\pi` from it) the third angle is 0.
+
+    The quaternion method of Bernardes & Viollet (2022, PLoS ONE 17:e0276302) for the
+    extrinsic sequence reversed, as :meth:`scipy.spatial.transform.Rotation.as_davenport`
+    computes it (``"intrinsic"``; checked against it in ``tests/test_spatial.py``), without
+    importing scipy.spatial (half a second of start-up).
+    """
+    ax = np.asarray(axes, dtype=float)
+    ax = ax / np.linalg.norm(ax, axis=1)[:, None]
+    if abs(ax[0] @ ax[1]) >= 1e-7 or abs(ax[1] @ ax[2]) >= 1e-7:
+        raise ValueError("davenport: consecutive axes must be orthogonal")
+    q = quaternions(rotations)
+    n1, n2, n3 = ax[2], ax[1].copy(), ax[0]  # intrinsic: the extrinsic sequence reversed
+    nc = np.cross(n1, n2)
+    lamb = math.atan2(float(n3 @ nc), float(n3 @ n1))
+    flip = lamb < 0.0  # the other set of angles, as the Euler-angle convention has it
+    if flip:
+        n2, nc, lamb = -n2, -nc, -lamb
+    ql = np.r_[math.sin(lamb / 2.0) * n2, math.cos(lamb / 2.0)]
+    # q_trans = ql * q (Hamilton product, scalar last)
+    v, w = q[..., :3], q[..., 3]
+    qv = ql[3] * v + w[..., None] * ql[:3] + np.cross(ql[:3], v)
+    a = ql[3] * w - v @ ql[:3]
+    b, c, d = qv @ n1, qv @ n2, qv @ nc
+    half_sum, half_diff = np.arctan2(b, a), np.arctan2(d, c)
+    t2 = 2.0 * np.arctan2(np.hypot(c, d), np.hypot(a, b))
+    eps = 1e-7
+    lock0, lockpi = np.abs(t2) <= eps, np.abs(t2 - math.pi) <= eps
+    regular = ~(lock0 | lockpi)
+    t1 = np.where(regular, half_sum + half_diff, np.where(lock0, 2.0 * half_sum, 2.0 * half_diff))
+    t3 = np.where(regular, half_sum - half_diff, 0.0)
+    t2 = t2 - lamb
+    if flip:
+        t2 = -t2
+    out = np.stack([t1, t2, t3], axis=-1)
+    return (out + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def as_scipy(rotations):

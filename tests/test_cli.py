@@ -208,6 +208,21 @@ def test_solve_imports_neither_pandas_nor_cvxpy(tmp_path):
     assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout
 
 
+def test_solve_of_a_trc_imports_neither_pandas_nor_scipy_spatial(tmp_path):
+    """The default path of a landmark file (marker placement, IK, the IK columns in the
+    results) imports neither pandas nor scipy.spatial (0.36 and 0.5 s of start-up)."""
+    trc = REPO / "datasets" / "sources" / "seth2019" / "markers" / "SHRUG01.trc"
+    code = ("import sys, runpy; sys.argv = ['musclefit', 'solve', sys.argv[1], '-o', sys.argv[2], '-q']\n"
+            "try:\n    runpy.run_module('musclefit.cli', run_name='__main__')\n"
+            "except SystemExit as e:\n    assert not e.code, e.code\n"
+            "print(sorted(m for m in ('pandas', 'scipy.spatial', 'cvxpy') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code, str(trc), str(tmp_path / "r.csv")], capture_output=True,
+                       text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "girdle ik" in r.stdout and "landmark IK: markers placed on SHRUG01.trc" in r.stdout, r.stdout
+    assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout
+
+
 def test_a_command_builds_only_its_own_parser_and_the_same_one():
     """`musclefit solve ...` builds the parser without the batch, IK and report modules'
     subcommands (0.1 s of start-up); every command's parser is the same either way, and

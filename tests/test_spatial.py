@@ -384,3 +384,33 @@ def test_numpy_half_does_not_import_casadi():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=str(__import__('pathlib').Path(sp.__file__).resolve().parents[1]))
     assert out.stdout.strip() == "False"
+
+
+# --------------------------------------------------------------------------- Davenport angles
+def test_davenport_matches_scipy_and_reconstructs():
+    """spatial.davenport (no scipy import) against scipy's as_davenport: DAS4's joint axes and
+    random orthogonal axis pairs; every set rebuilds its rotation; the gimbal lock gives 0 third."""
+    from scipy.spatial.transform import Rotation
+
+    from musclefit import spatial
+
+    rng = np.random.default_rng(7)
+    R = Rotation.random(500, random_state=11).as_matrix()
+    sets = [np.eye(3)[[1, 2, 0]], np.eye(3)[[1, 2, 1]]]  # YZX (SC, AC) and YZY (GH)
+    for k in range(30):
+        Q = Rotation.random(random_state=100 + k).as_matrix()
+        t = rng.uniform(-np.pi, np.pi)
+        sets.append(np.array([Q[:, 0], Q[:, 1], np.cos(t) * Q[:, 0] + np.sin(t) * np.cross(Q[:, 0], Q[:, 1])]))
+    for axes in sets:
+        a = spatial.davenport(R, axes)
+        b = Rotation.from_matrix(R).as_davenport(axes, "intrinsic", suppress_warnings=True)
+        assert np.abs((a - b + np.pi) % (2 * np.pi) - np.pi).max() < 1e-12
+        back = np.stack([spatial.axis_angle(axes[0], x) @ spatial.axis_angle(axes[1], y) @ spatial.axis_angle(axes[2], z)
+                         for x, y, z in a])
+        assert np.abs(back - R).max() < 1e-12
+    lock = spatial.axis_angle((0, 1, 0), 0.3) @ spatial.axis_angle((0, 1, 0), 0.4)
+    assert np.allclose(spatial.davenport(lock[None], sets[1]), [[0.7, 0.0, 0.0]])
+    q = spatial.quaternions(R)
+    assert np.abs(np.abs(np.sum(q * Rotation.from_matrix(R).as_quat(), axis=1)) - 1.0).max() < 1e-12
+    with pytest.raises(ValueError, match="orthogonal"):
+        spatial.davenport(R, np.array([[1, 0, 0], [1, 1, 0], [0, 0, 1.0]]))
