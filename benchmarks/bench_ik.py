@@ -25,7 +25,8 @@ What is measured (one BLAS/OpenMP thread, this process, the model loaded before 
   frames/s and the process's peak memory;
 - ``OpenSim``: OpenSim 4.6's InverseKinematicsTool on the Seth model in a child process
   (:func:`musclefit.crosscheck._opensim_ik.side_by_side`) on ABD01: its frames/s, marker RMS and
-  the ISB angles of both tools side by side.
+  the ISB angles of both tools side by side; on ABD21, FLX01 and FLX21 the marker RMS and the
+  marker-built ISB angle differences.
 """
 from __future__ import annotations
 
@@ -225,6 +226,34 @@ def _marker_isb_angles(model, markers: dict, q: np.ndarray) -> np.ndarray:
     return np.degrees(np.column_stack([h, decompose("YXZ", rel[1])]))
 
 
+def bench_opensim_trials(model, trials=("ABD21", "FLX01", "FLX21")) -> list[dict]:
+    """OpenSim's IK and musclefit's default IK (markers placed on the opening frames) on more
+    trials: marker RMS of both and the median differences of the marker-built ISB angles."""
+    from musclefit import ik
+    from musclefit.crosscheck import opensim_available
+    from musclefit.crosscheck._opensim_ik import side_by_side, wrap_deg
+    from musclefit.sources import SETH_MARKERS, SETH_OSIM, SETH_OSIM_2KG
+
+    if not opensim_available():
+        return []
+    out = []
+    for name in trials:
+        trc = SETH_MARKERS / f"{name}.trc"
+        pl = ik.choose_placement(model, ik.read_landmarks(model, trc), "opening")
+        osim = SETH_OSIM_2KG if name[3] == "2" else SETH_OSIM
+        with tempfile.TemporaryDirectory(prefix="musclefit_bench_ik_") as tmp:
+            r = side_by_side(model, trc, osim, tmp, ik_kwargs=dict(landmark_positions=pl.markers))
+        A = r["angles"]
+        mk = _marker_isb_angles(model, pl.markers, r["ik"].coordinates)
+        out.append(dict(trial=name, frames=len(r["time"]),
+                        rms={k: dict(median_mm=float(np.median(r["rms"][k]) * 1e3),
+                                     p95_mm=float(np.percentile(r["rms"][k], 95) * 1e3))
+                             for k in ("opensim_moving", "musclefit")},
+                        angles_median_abs_diff_deg={c: float(np.median(np.abs(wrap_deg(mk[:, j] - A["opensim"][:, j]))))
+                                                    for j, c in enumerate(r["columns"])}))
+    return out
+
+
 def bench_opensim(model) -> dict:
     from musclefit.crosscheck import opensim_available
     from musclefit.crosscheck._opensim_ik import side_by_side, wrap_deg
@@ -372,6 +401,21 @@ def markdown(res: dict) -> str:
               "(EpM included); musclefit's two ways: from its placed markers at its solution, built as OpenSim's "
               "(EpM = 2 ELEM - EL), and from its fitted bones' ISB frames (its bony landmarks). The two models "
               "differ, so these are differences, not errors.", ""]
+    if res.get("opensim_trials"):
+        cols = list(res["opensim_trials"][0]["angles_median_abs_diff_deg"])
+        L += ["## OpenSim's IK and musclefit's default IK on more trials", "",
+              "Marker RMS per frame, median / 95 % [mm], of the markers musclefit fits (OpenSim on the Seth 2019 "
+              "subject model, the 2 kg one for the x2 trials; musclefit on DAS4, markers placed on the trial's opening "
+              "frames), and the median absolute difference of the ISB angles built from each tool's markers at its "
+              "solution [deg]:", "",
+              "| trial | frames | OpenSim RMS | musclefit RMS | " + " | ".join(cols) + " |",
+              "|---|---|---|---|" + "---|" * len(cols)]
+        for t in res["opensim_trials"]:
+            o_, m_ = t["rms"]["opensim_moving"], t["rms"]["musclefit"]
+            L.append(f"| {t['trial']} | {t['frames']} | {o_['median_mm']:.1f} / {o_['p95_mm']:.1f} | "
+                     f"{m_['median_mm']:.1f} / {m_['p95_mm']:.1f} | "
+                     + " | ".join(f"{t['angles_median_abs_diff_deg'][c]:.1f}" for c in cols) + " |")
+        L.append("")
     L.append(f"Total wall time {res['total_wall_s']:.0f} s.")
     return "\n".join(L) + "\n"
 
@@ -412,6 +456,8 @@ def main(argv=None) -> int:
     if not a.no_opensim:
         log("OpenSim side by side")
         res["opensim"] = bench_opensim(model)
+        log("OpenSim side by side, more trials")
+        res["opensim_trials"] = bench_opensim_trials(model)
     res["total_wall_s"] = time.perf_counter() - t0
     res = round_floats(res)
     (out / f"{a.name}.json").write_text(json.dumps(res, indent=1) + "\n")
