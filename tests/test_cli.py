@@ -196,29 +196,29 @@ def test_solve_imports_neither_pandas_nor_cvxpy(tmp_path):
     mo = read_motion(REPO / "datasets" / "motion" / "seth2019" / "FLX21.csv")[100:130:3]
     f = tmp_path / "m.csv"
     write_motion_csv(mo, f)
-    code = ("import sys, runpy; sys.argv = ['musclefit', 'solve', sys.argv[1], '-o', sys.argv[2], '-q', "
-            "'--model', 'das4_shoulder_barrientos2005', '--accept-unsolved']\n"
-            "try:\n    runpy.run_module('musclefit.cli', run_name='__main__')\n"
-            "except SystemExit as e:\n    assert not e.code, e.code\n"
-            "print(sorted(m for m in ('pandas', 'cvxpy') if m in sys.modules))")
-    r = subprocess.run([sys.executable, "-c", code, str(f), str(tmp_path / "r.csv")], capture_output=True,
-                       text=True)
-    assert r.returncode == 0, r.stderr[-2000:]
+    r = _solve_in_child([str(f), "-o", str(tmp_path / "r.csv"), "-q", "--model", "das4_shoulder_barrientos2005",
+                         "--accept-unsolved"], ("pandas", "cvxpy"))
     assert "infeasible: 0" not in r.stdout, r.stdout     # the infeasible path ran
     assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout
+
+
+def _solve_in_child(args, modules):
+    """``musclefit solve ARGS`` in a fresh interpreter; its stdout ends with which of
+    ``modules`` it imported."""
+    code = ("import sys, runpy; sys.argv = ['musclefit', 'solve'] + sys.argv[2:]\n"
+            "try:\n    runpy.run_module('musclefit.cli', run_name='__main__')\n"
+            "except SystemExit as e:\n    assert not e.code, e.code\n"
+            "print(sorted(m for m in sys.argv[1].split(',') if m in sys.modules))")
+    r = subprocess.run([sys.executable, "-c", code, ",".join(modules), *args], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr[-2000:]
+    return r
 
 
 def test_solve_of_a_trc_imports_neither_pandas_nor_scipy_spatial(tmp_path):
     """The default path of a landmark file (marker placement, IK, the IK columns in the
     results) imports neither pandas nor scipy.spatial (0.36 and 0.5 s of start-up)."""
     trc = REPO / "datasets" / "sources" / "seth2019" / "markers" / "SHRUG01.trc"
-    code = ("import sys, runpy; sys.argv = ['musclefit', 'solve', sys.argv[1], '-o', sys.argv[2], '-q']\n"
-            "try:\n    runpy.run_module('musclefit.cli', run_name='__main__')\n"
-            "except SystemExit as e:\n    assert not e.code, e.code\n"
-            "print(sorted(m for m in ('pandas', 'scipy.spatial', 'cvxpy') if m in sys.modules))")
-    r = subprocess.run([sys.executable, "-c", code, str(trc), str(tmp_path / "r.csv")], capture_output=True,
-                       text=True)
-    assert r.returncode == 0, r.stderr[-2000:]
+    r = _solve_in_child([str(trc), "-o", str(tmp_path / "r.csv"), "-q"], ("pandas", "scipy.spatial", "cvxpy"))
     assert "girdle ik" in r.stdout and "landmark IK: markers placed on SHRUG01.trc" in r.stdout, r.stdout
     assert r.stdout.strip().splitlines()[-1] == "[]", r.stdout
 
