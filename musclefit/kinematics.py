@@ -227,6 +227,7 @@ def motion_kinematics(model, motion, mode: str = "static", girdle: str | None = 
     (:func:`musclefit.ik.choose_placement`: ``"auto"``, ``"opening"``, ``"model"`` or a
     static trial's path)."""
     girdle = default_girdle(model, motion, girdle)
+    _check_markers(girdle, markers)
     frames, gsrc, ik = _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz, markers=markers)
     return Kinematics(frames=frames, girdle=gsrc, flags=implausible_frames(motion, frames),
                       posture=posture_values(model, frames.R), ik=ik)
@@ -251,6 +252,7 @@ def iter_kinematics(model, motion, mode: str = "static", girdle: str | None = No
     """
     n = motion.n_frames
     girdle = default_girdle(model, motion, girdle)
+    _check_markers(girdle, markers)
     whole = mode == "dynamic" or girdle == "ik" or n <= chunk
     if whole:
         yield 0, motion_kinematics(model, motion, mode, girdle, hand_load_kg, cutoff_hz, markers=markers)
@@ -289,6 +291,15 @@ def default_girdle(model, motion, girdle: str | None) -> str | None:
     if src.suffix.lower() in (".trc", ".c3d") and "scapula" in motion.measured_bones and src.is_file():
         return "ik"
     return girdle
+
+
+def _check_markers(girdle, markers) -> None:
+    """``markers`` other than the default are for the ``ik`` girdle only: refused elsewhere,
+    rather than silently unused."""
+    if girdle != "ik" and not (isinstance(markers, str) and markers == "auto"):
+        raise ProblemError(f"--markers {markers}: the markers are fitted by the ik girdle only (a .trc or .c3d "
+                           f"landmark file, --girdle ik), not by --girdle {girdle or 'measured/rhythm'}; leave "
+                           "--markers out, or use --girdle ik")
 
 
 def _frames(model, motion, mode, girdle, hand_load_kg, cutoff_hz, first_frame=0, markers="auto"):

@@ -326,3 +326,13 @@ def test_part_of_a_trc_is_fitted_on_its_own_frames(model):
     inp = ik.read_landmarks(model, ABD01_TRC)
     with pytest.raises(MotionDataError, match=r"t = 0.005 s is not a frame of this landmark file"):
         inp.at_times(np.array([0.0, 0.005]))
+
+
+def test_markers_without_the_ik_girdle_are_refused(model):
+    import musclefit
+
+    csv = SETH_MARKERS.parents[2] / "motion" / "seth2019" / "ABD01.csv"
+    with pytest.raises(ProblemError, match="--markers model: the markers are fitted by the ik girdle only"):
+        musclefit.solve_motion(model, musclefit.read_motion(csv)[:5], markers="model")
+    with pytest.raises(ProblemError, match="not by --girdle rhythm"):
+        musclefit.solve_motion(model, musclefit.read_motion(ABD01_TRC)[:5], girdle="rhythm", markers="opening")
