@@ -34,3 +34,20 @@ def model96():
     from musclefit import load_model
 
     return load_model("das4_shoulder", elements="shoulder")
+
+
+@pytest.fixture(scope="session")
+def das4_compiled_cache(tmp_path_factory):
+    """A model cache folder holding DAS4's compiled geometry, compiled once for the session
+    (about a minute of the system compiler): tests that need the library copy this folder
+    (``shutil.copytree``) instead of compiling it again. The compile itself is what
+    ``tests/test_model_background.py`` and this fixture exercise."""
+    import musclefit.model as mm
+
+    cache = tmp_path_factory.mktemp("das4_compiled") / "cache"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("MUSCLEFIT_CACHE", str(cache))
+        mp.setattr(mm, "_MEMO", {})
+        model = mm.load_model("das4_shoulder", compiled=True)
+        assert model.evaluator.compiled and list(cache.glob("*-geometry*.so"))
+    return cache

@@ -619,8 +619,11 @@ def test_a_library_of_another_model_under_a_forged_manifest_is_refused(tiny_comp
 
 
 @pytest.fixture(scope="module")
-def das4_compiled(tmp_path_factory):
+def das4_compiled(das4_compiled_cache, tmp_path_factory):
+    import shutil
+
     d = tmp_path_factory.mktemp("das4c")
+    shutil.copytree(das4_compiled_cache, d / "cache")  # the session's compile (conftest), loaded in a child
     r = run_child(d / "cache", "das4_shoulder", "true", timeout=1200)
     assert r["rc"] == 0 and r["native"] and not r["said"], r["stderr"]
     return "das4_shoulder", d / "cache", r["L"]

@@ -13,9 +13,13 @@ from conftest import REPO
 pytestmark = pytest.mark.slow  # compiling takes about a minute
 
 
-def test_compiled_geometry_matches_the_interpreted_one(tmp_path, monkeypatch):
+def test_compiled_geometry_matches_the_interpreted_one(das4_compiled_cache, tmp_path, monkeypatch):
+    import shutil
+
     import musclefit.model as mm
 
+    tmp_path = tmp_path / "cache"
+    shutil.copytree(das4_compiled_cache, tmp_path)  # the session's compile (conftest), not a second one
     monkeypatch.setenv("MUSCLEFIT_CACHE", str(tmp_path))
     monkeypatch.setattr(mm, "_MEMO", {})
     plain = mm.load_model("das4_shoulder", compiled=False)
