@@ -407,8 +407,9 @@ def _chain(model, landmarks: Mapping | None = None) -> _Chain:
 
 
 def model_landmarks(model, q) -> dict[str, np.ndarray]:
-    """The model's landmarks (:data:`FITTED_LANDMARKS`) in the thorax frame at coordinates
-    ``q`` (9,) or (N, 9): name -> (N, 3) m. The thorax's landmarks are constant."""
+    """The model's markers (:data:`FITTED_LANDMARKS`: its landmarks, or its placed markers
+    where its file has ``[markers]``) in the thorax frame at coordinates ``q`` (9,) or (N, 9):
+    name -> (N, 3) m. The thorax's landmarks are constant."""
     q = np.atleast_2d(np.asarray(q, float))
     ch = _chain(model)
     X = ch.evaluate(ch.joint_rotations(q), jac=False)["X"]
@@ -1484,7 +1485,8 @@ class MarkerPlacement:
     rms_before_m : float
         Marker RMS at the static posture with the model's markers (m); after placement it is 0.
     source : str
-        The static trial, and which of its frames (e.g. ``ABD01.trc, frames 1-10, 0.00-0.09 s``).
+        The static trial, and which of its frames (e.g. ``ABD01.trc, opening frames (lines
+        6-106, 0.00-1.00 s)`` or ``static.trc (static trial, 50 frames)``).
     posture : str
         ``"inverse kinematics"`` (of the averaged static frames) or ``"given"``.
     """
@@ -1545,18 +1547,16 @@ def place_markers(model, landmarks: Mapping[str, np.ndarray], weights: Mapping |
             raise MotionDataError(f"{source}: the static posture cannot be fitted ({r.status[0]}: {r.note[0]}); "
                                   "markers are not placed. Check the static trial, or give its posture")
         q = r.coordinates[0]
-        rms_before = float(r.rms[0])
         posture = "inverse kinematics"
     else:
         q = np.asarray(coordinates, float)
         if q.shape != (9,) or not np.all(np.isfinite(q)):
             raise ProblemError(f"{source}: the static posture must be 9 finite coordinates "
                                f"({', '.join(model.coordinate_names)}); got shape {q.shape}")
-        X = ch.evaluate(ch.joint_rotations(q[None]), jac=False)["X"][0]
-        used = [k for k, n in enumerate(names) if n in mean]
-        rms_before = float(np.sqrt(np.mean([np.sum((X[k] - mean[names[k]]) ** 2) for k in used])))
         posture = "given"
     ev = ch.evaluate(ch.joint_rotations(q[None]), jac=False)
+    meas = np.array([mean.get(n, np.zeros(3)) for n in names])[None]
+    rms_before = float(_rms(ev["X"], meas, np.array([[float(n in mean) for n in names]]))[0])
     placed, moved = {}, {}
     for k, name in enumerate(names):
         if name not in mean:

@@ -381,7 +381,8 @@ def scale_model(model="das4_shoulder", body_mass_kg: float | None = None, *, sta
         model at the static posture, as OpenSim's ScaleTool does with its MarkerPlacer
         (:func:`musclefit.ik.place_markers`); they are written as ``[markers]`` and inverse
         kinematics fits them instead of the bony landmarks (which still define the ISB
-        frames). Not done for an in-memory trial (a dict), whose thorax frame is not known.
+        frames). Only for a .trc or .c3d file: a landmark CSV or an in-memory trial (a dict)
+        scales the model without placing markers.
     """
     from .model import resolve_model
     from .model.spec import load_spec, write_spec
@@ -420,7 +421,8 @@ def scale_model(model="das4_shoulder", body_mass_kg: float | None = None, *, sta
             mrep = {"height": dict(ratio=s, pairs=[], fallback=f"template stature {h_t:.3f} m from its humerus")}
     spec_s, report = apply_scaling(spec_t, factors, body_mass_kg, sex=sex, name=name, measurements=mrep,
                                    template_path=path, height_m=height_m)
-    if place_markers and static_trial is not None and not isinstance(static_trial, dict):
+    if place_markers and static_trial is not None and not isinstance(static_trial, dict) \
+            and Path(static_trial).suffix.lower() in (".trc", ".c3d"):
         placement = _place_on_static(spec_s, static_trial, landmarks)
         spec_s = replace(spec_s, markers=placement.markers, markers_placed_on=placement.source)
         report = replace(report, placement=placement)

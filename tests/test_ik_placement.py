@@ -336,3 +336,9 @@ def test_markers_without_the_ik_girdle_are_refused(model):
         musclefit.solve_motion(model, musclefit.read_motion(csv)[:5], markers="model")
     with pytest.raises(ProblemError, match="not by --girdle rhythm"):
         musclefit.solve_motion(model, musclefit.read_motion(ABD01_TRC)[:5], girdle="rhythm", markers="opening")
+
+
+def test_model_file_marker_names_are_the_fitted_landmarks():
+    from musclefit.model.spec import MARKER_NAMES
+
+    assert MARKER_NAMES == ik.FITTED_LANDMARKS  # spec keeps its own copy (no ik import at model load)

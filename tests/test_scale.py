@@ -167,3 +167,15 @@ def test_solve_with_a_body_mass(tmp_path, monkeypatch):
     assert r.returncode == 0, r.stderr
     meta = musclefit.read_results(tmp_path / "r.csv").metadata
     assert meta["model"] == "das4_shoulder_55kg"
+
+
+def test_a_landmark_csv_static_trial_scales_without_placing_markers(template, tmp_path):
+    """Marker placement reads .trc/.c3d files (their thorax frame); a landmark CSV still scales."""
+    import pandas as pd
+
+    st = _static(template)
+    csv = tmp_path / "static.csv"
+    pd.DataFrame({f"{k}.{a}": v[:, i] for k, v in st.items() for i, a in enumerate("xyz")}).to_csv(csv, index=False)
+    spec, rep = scale_model("das4_shoulder", 70.0, static_trial=csv)
+    assert spec.markers == {} and rep.placement is None
+    assert np.allclose(rep.factors["humerus"], 1.0, atol=1e-6)  # the template's own landmarks
