@@ -392,19 +392,13 @@ class ResultsWriter:
             raise MusclefitError(f"{self.path}: a chunk has other columns than the first; nothing more was written")
         try:
             if self.ext == ".csv":
-                import pyarrow.csv as pacsv
-
                 if self._fh is None:
                     self._fh = open(self._tmp, "wb")
                 num = _numeric_columns(table)
                 if isinstance(table, ResultRows):
                     self._append_csv_rows(table, num)
-                for start in range(0, len(table) if not isinstance(table, ResultRows) else 0, CSV_BLOCK):
-                    t = table.iloc[start:start + CSV_BLOCK].copy()
-                    t[num] = round_significant(t[num].to_numpy(dtype=float), DIGITS)
-                    pacsv.write_csv(pa.Table.from_pandas(t, preserve_index=False), self._fh,
-                                    pacsv.WriteOptions(quoting_style="needed", include_header=self.rows == 0
-                                                       and start == 0))
+                else:
+                    self._append_csv_pandas(table, num)
             elif self.ext == ".parquet":
                 import pyarrow.parquet as pq
 
@@ -434,6 +428,24 @@ class ResultsWriter:
             cols = [_float_array(rows.time[sl]) if c == "time" else _string_array(getattr(rows, c)[sl])
                     if c in TEXT_COLUMNS else _float_array(values[sl, pos[c]]) for c in rows.columns]
             pacsv.write_csv(pa.Table.from_arrays(cols, names=rows.columns), self._fh,
+                            pacsv.WriteOptions(quoting_style="needed", include_header=self.rows == 0 and start == 0))
+
+    def _append_csv_pandas(self, table, num: list) -> None:
+        """CSV from a pandas table: the cells of ``Table.from_pandas`` of the rounded table
+        (NaN and missing text as empty cells), the numbers rounded at once and handed to Arrow
+        from their buffers (``from_pandas`` of the whole table, and setting the rounded
+        columns back into a copy, were most of the time of writing a trial)."""
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+
+        values = round_significant(table[num].to_numpy(dtype=float), DIGITS)
+        pos = {c: j for j, c in enumerate(num)}
+        names = [str(c) for c in table.columns]
+        for start in range(0, len(table), CSV_BLOCK):
+            sl = slice(start, start + CSV_BLOCK)
+            cols = [_float_array(values[sl, pos[c]]) if c in pos else pa.Array.from_pandas(table[c].iloc[sl])
+                    for c in table.columns]
+            pacsv.write_csv(pa.Table.from_arrays(cols, names=names), self._fh,
                             pacsv.WriteOptions(quoting_style="needed", include_header=self.rows == 0 and start == 0))
 
     def _append_sto(self, table) -> None:

@@ -42,3 +42,4 @@ def test_compiled_geometry_matches_the_interpreted_one(das4_compiled_cache, tmp_
     for x, y in zip(ra, rb):
         if x.tensions is not None:
             assert np.allclose(x.tensions, y.tensions, atol=1e-9)
+

@@ -171,7 +171,20 @@ def load_model(name_or_path: str | os.PathLike | None = None, *, elements: str =
 
 # Measured on the DAS4 geometry (2.5 MB of C): -O2 evaluates 18 % faster than -O1 (0.084
 # against 0.103 ms a frame) for 1.4 times the compile time (45 against 33 s of CPU).
-COMPILE_OPT = "-O2"
+#
+# The C is generated from the geometry with common subexpressions merged (CasADi's ``cse``:
+# 75,847 instead of 101,581 instructions on DAS4, the same operations on the same numbers,
+# so the results are bit-identical), and compiled with ``-fno-semantic-interposition``:
+# CasADi's helpers (``casadi_sq``, 9,500 calls in DAS4's geometry) are exported functions,
+# which in a ``-fPIC`` library the compiler may not inline (each one a call through the
+# PLT); ``-fno-math-errno`` lets ``sqrt`` be the processor's instruction (errno is not
+# read). Neither changes a value. Side by side on ABD01 and ABD21: 0.116 and 0.115 ms a
+# frame against 0.188 and 0.184 for the plain -O2 library, and 60 instead of 76 s to compile.
+#: The tag of the compiled library's name and manifest (``-geometry<tag>.so``): a library of
+#: another tag is stale and is compiled again (it is removed when its replacement is stored).
+COMPILE_OPT = "-O2n"
+#: The C compiler's flags for the geometry library.
+COMPILE_FLAGS = ("-O2", "-fno-semantic-interposition", "-fno-math-errno")
 
 
 def _osim_model(path: Path, elements: str, specific_tension, cylinder_method: str):
@@ -254,6 +267,30 @@ def _compiled_geometry(folder, spec, path: Path, label: str, key: str, geometry,
     return _compile_geometry(folder, spec, path, lib, key, geometry(), n_elements)
 
 
+def _merged(geometry):
+    """``geometry`` with its common subexpressions merged (CasADi's ``cse`` option), for code
+    generation: the same function, evaluated by the same operations, with fewer of them."""
+    import casadi as ca
+
+    if not geometry.is_a("SXFunction"):
+        return geometry
+    ins = geometry.sx_in()
+    return ca.Function(geometry.name(), ins, geometry.call(ins), geometry.name_in(), geometry.name_out(),
+                       {"cse": True})
+
+
+def _discard_other_tags(folder, lib: Path) -> None:
+    """Remove the libraries of the same build compiled under another :data:`COMPILE_OPT` tag
+    (an earlier musclefit's): the build's key does not change with the tag, so the cache's
+    pruning would keep them."""
+    stem = lib.name[: -len(f"-geometry{COMPILE_OPT}.so")]
+    import glob
+
+    for other in folder.root.glob(f"{glob.escape(stem)}-geometry-O*.so"):
+        if other.name != lib.name and _cache._KIND_RE.fullmatch(other.name[len(stem):]):
+            folder.discard(other)
+
+
 def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n_elements: int):
     """Compile ``geometry`` to a shared library, store it as cache entry ``lib`` and load it."""
     import shutil
@@ -268,7 +305,7 @@ def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n
     with folder.workdir(lib) as tmp:
         src = tmp / "geometry.c"
         cg = ca.CodeGenerator(str(src.name), {"with_header": False})
-        cg.add(geometry)
+        cg.add(_merged(geometry))
         cwd = os.getcwd()
         try:
             os.chdir(tmp)  # CasADi writes the generated file into the current folder
@@ -276,7 +313,7 @@ def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n
         finally:
             os.chdir(cwd)
         out = tmp / "geometry.so"
-        r = subprocess.run([cc, COMPILE_OPT, "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
+        r = subprocess.run([cc, *COMPILE_FLAGS, "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
                            text=True)
         if r.returncode != 0:
             raise ModelFileError(f"compiling the geometry of {spec.path} failed: {r.stderr[-2000:]}")
@@ -284,6 +321,7 @@ def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n
         fields = {"kind": "geometry", "key": key, "compile_opt": COMPILE_OPT, "model_path": str(path.resolve()),
                   "model_name": spec.name}
         if folder.store(lib, lambda: data, fields):
+            _discard_other_tags(folder, lib)
             return _load_library(lib, n_elements)
         # the cache cannot keep it: load it from the work folder, which is then removed (a
         # loaded library stays mapped after its file is deleted)

@@ -6,7 +6,7 @@ element set, the wrapping method, the musclefit and CasADi versions and the mode
 code), ``label`` a sanitised, length-limited form of the model's name for people reading the
 folder (letters, digits and ``_`` only, so it can never hold a path separator or ``..``), and
 ``kind`` ``.casadi`` (CasADi's serialisation of the built functions) or
-``-geometry-O2.so`` (the compiled geometry). Beside each entry is its manifest,
+``-geometry-O2n.so`` (the compiled geometry; the tag is ``COMPILE_OPT``). Beside each entry is its manifest,
 ``<entry>.json``: the entry's SHA-256 and size, the build key, the musclefit and CasADi
 versions, and the model file it was built from.
 
@@ -183,7 +183,7 @@ class CacheFolder:
 
     # -- names ------------------------------------------------------------------------
     def entry(self, label_: str, key: str, kind: str) -> Path:
-        """The path of entry ``<label>-<key><kind>`` (``kind`` ``.casadi`` or ``-geometry-O2.so``).
+        """The path of entry ``<label>-<key><kind>`` (``kind`` ``.casadi`` or ``-geometry-O2n.so``).
 
         Raises
         ------

@@ -35,7 +35,9 @@ class NativeGeometry:
         self._check_shapes(library)
         f = self.lib.geometry
         f.restype = ctypes.c_int
-        f.argtypes = [ctypes.POINTER(_dbl_p), ctypes.POINTER(_dbl_p), ctypes.POINTER(_int), _dbl_p, ctypes.c_int]
+        # (arg, res, iw, w, mem) as addresses: the per-frame pointer tables are rows of numpy
+        # arrays of addresses (one ctypes cast a pointer cost more than a frame's call)
+        f.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int]
         self.f = f
         w = self.lib.geometry_work
         w.argtypes = [ctypes.POINTER(_int)] * 4
@@ -76,22 +78,22 @@ class NativeGeometry:
         Wt = np.empty((n, k, 18))  # column-major 18 x k per frame
         org = np.empty((n, 3, 3))  # column-major 3 x 3: [frame, joint, xyz]
         com = np.empty((n, 4, 3))
-        arg = (_dbl_p * self.sz_arg)()
-        res = (_dbl_p * self.sz_res)()
-        ptrs_in = [a.ctypes.data for a in Rcm] + [el.ctypes.data, pr.ctypes.data]
+        # per frame i, the pointer tables CasADi's function reads: arg[j] = input j of frame i,
+        # res[j] = output j of frame i (res[4], the drawing points, NULL: not computed)
+        ins = [a.ctypes.data for a in Rcm] + [el.ctypes.data, pr.ctypes.data]
         steps_in = [72, 72, 72, 8, 8]
         outs = [L, Wt, org, com]
-        ptrs_out = [o.ctypes.data for o in outs]
-        steps_out = [o.strides[0] for o in outs]
-        wp = self.w.ctypes.data_as(_dbl_p)
+        frame = np.arange(n, dtype=np.uint64)[:, None]
+        arg = np.zeros((n, max(self.sz_arg, 5)), dtype=np.uint64)
+        arg[:, :5] = np.array(ins, dtype=np.uint64) + frame * np.array(steps_in, dtype=np.uint64)
+        res = np.zeros((n, max(self.sz_res, 5)), dtype=np.uint64)
+        res[:, :4] = (np.array([o.ctypes.data for o in outs], dtype=np.uint64)
+                      + frame * np.array([o.strides[0] for o in outs], dtype=np.uint64))
+        a0, r0 = arg.ctypes.data, res.ctypes.data
+        da, dr = arg.strides[0], res.strides[0]
+        iw, w = ctypes.addressof(self.iw), self.w.ctypes.data
         f = self.f
-        cast = ctypes.cast
         for i in range(n):
-            for j in range(5):
-                arg[j] = cast(ptrs_in[j] + i * steps_in[j], _dbl_p)
-            for j in range(4):
-                res[j] = cast(ptrs_out[j] + i * steps_out[j], _dbl_p)
-            res[4] = None  # the drawing points: not computed
-            if f(arg, res, self.iw, wp, 0):
+            if f(a0 + i * da, r0 + i * dr, iw, w, 0):
                 raise RuntimeError(f"the compiled geometry failed at frame {i}")
         return {"L": L, "W": Wt.transpose(0, 2, 1), "origins": org, "com": com}
