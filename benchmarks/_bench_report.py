@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from _bench_common import QUADRATIC, TARGETS
 
-from musclefit.model import COMPILE_OPT
+from musclefit.model import COMPILE_FLAGS
 
 
 def _f(v, fmt="{:.3g}", none="–"):
@@ -175,7 +175,7 @@ def render(res: dict) -> str:
         L.append("Cold: `MUSCLEFIT_CACHE` an empty folder; cached: the same folder after the cold build. "
                  "`load_model` in a fresh process each time (the process memoises models). 'all_compiled': "
                  "`load_model(compiled=True)` into an empty folder (symbolic build, C code generation, the C "
-                 "compiler at " + COMPILE_OPT + "), then the default `load_model()` from that folder, which loads the compiled "
+                 "compiler with " + " ".join(COMPILE_FLAGS) + "), then the default `load_model()` from that folder, which loads the compiled "
                  "library. The rest of a full run uses that compiled model.\n")
         bc = b.get("all_compiled")
         if bc and not bc.get("compiled_geometry"):

@@ -299,12 +299,16 @@ def _osim_geometry(model, frames: Frames) -> dict[str, np.ndarray]:
 def frame_data(model, frames: Frames) -> dict[str, np.ndarray]:
     """The model's per-frame quantities for N frames: its ``frame_data`` function
     (:func:`musclefit.model.shoulder.build_frame_data`) mapped over the frames, each output
-    an (N, rows, cols) array."""
+    an (N, rows, cols) array (evaluated by the compiled library when it has the function)."""
     from .model.evaluator import evaluator_of
 
     n = frames.n
     f = model.functions["frame_data"]
-    fm = evaluator_of(model).cached(("frame_data", n), lambda: f.map(n, "serial"))
+    ev = evaluator_of(model)
+    native = ev.native.frame_data if ev.native is not None else None
+    if native is not None and ev.cached(("frame_data", "native"), lambda: _same_outputs(native, f)):
+        return ev.native.frame_data_of(frames.R, frames.elbow, frames.pronation)
+    fm = ev.cached(("frame_data", n), lambda: f.map(n, "serial"))
     R = frames.R
     out = fm(R_clavicle=R[:, 0].transpose(1, 0, 2).reshape(3, 3 * n),
              R_scapula=R[:, 1].transpose(1, 0, 2).reshape(3, 3 * n),
@@ -315,6 +319,13 @@ def frame_data(model, frames: Frames) -> dict[str, np.ndarray]:
         r, c = f.size_out(name)
         res[name] = out[name].full().reshape(r, n, c).transpose(1, 0, 2)
     return res
+
+
+def _same_outputs(native, f) -> bool:
+    """Whether the compiled ``frame_data`` has the outputs of the model's own (names and
+    shapes), so that it can stand in for it."""
+    return (native.names_out == list(f.name_out())
+            and [(r, c) for r, c, _ in native.shapes_out] == [f.size_out(i) for i in range(f.n_out())])
 
 
 def _frame(model, frames: Frames, geo: dict | None) -> dict:

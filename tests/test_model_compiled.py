@@ -32,6 +32,12 @@ def test_compiled_geometry_matches_the_interpreted_one(das4_compiled_cache, tmp_
     b = statics.evaluate_geometry(fast, fr)
     for key in ("L", "W", "origins", "com"):
         assert np.allclose(a[key], b[key], rtol=0, atol=1e-12), key
+    # the library's frame_data (joint centres, contacts, inertias) stands in for the model's
+    assert fast.evaluator.native.frame_data is not None
+    fa, fb = statics.frame_data(plain, fr), statics.frame_data(fast, fr)
+    assert list(fa) == list(fb)
+    for key in fa:
+        assert fa[key].shape == fb[key].shape and np.allclose(fa[key], fb[key], rtol=0, atol=1e-14), key
     # a later load finds the library in the cache without compiling
     mm._MEMO.clear()
     again = mm.load_model("das4_shoulder")

@@ -292,7 +292,8 @@ def _discard_other_tags(folder, lib: Path) -> None:
 
 
 def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n_elements: int):
-    """Compile ``geometry`` to a shared library, store it as cache entry ``lib`` and load it."""
+    """Compile ``geometry`` (and the model's ``frame_data``) to a shared library, store it as
+    cache entry ``lib`` and load it."""
     import shutil
     import subprocess
 
@@ -306,6 +307,13 @@ def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n
         src = tmp / "geometry.c"
         cg = ca.CodeGenerator(str(src.name), {"with_header": False})
         cg.add(_merged(geometry))
+        # the small per-frame function beside it (joint centres, contacts, inertias), outputs
+        # dense: evaluated natively too (musclefit.model.native)
+        from .shoulder import build_frame_data
+
+        fd = build_frame_data(spec)
+        cg.add(ca.Function("frame_data", fd.sx_in(), [ca.densify(o) for o in fd.call(fd.sx_in())], fd.name_in(),
+                           fd.name_out(), {"cse": True}))
         cwd = os.getcwd()
         try:
             os.chdir(tmp)  # CasADi writes the generated file into the current folder
