@@ -107,7 +107,8 @@ def targets(res: dict) -> list[dict]:
             add(f"faster than OpenSim SO per frame, the whole `musclefit solve` process, {c['trial']}",
                 o["time_per_frame_steady_s"] * c["frames"] / c["wall_s"], TARGETS["opensim_speedup_process"], "x",
                 True, f"{c['wall_s']:.2f} s for {c['frames']} frames (start-up, imports, model load, read, solve, "
-                f"write{'; median of %d processes' % len(c['walls_s']) if len(c.get('walls_s', [])) > 1 else ''}) "
+                f"write{'; median of %d processes' % len(c['walls_s']) if len(c.get('walls_s', [])) > 1 else ''}"
+                f"{'; bytecode ' + res['e2e']['cli_bytecode'] if res['e2e'].get('cli_bytecode') else ''}) "
                 f"vs OpenSim {o['time_per_frame_steady_s'] * 1e3:.1f} ms/frame steady")
     inf = res.get("e2e", {}).get("cli_infeasible")
     if inf and inf.get("solve_fps"):

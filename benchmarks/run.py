@@ -448,15 +448,24 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
     from _bench_common import single_thread_env
 
     out["cli"] = []
+    # as after an install, Python's bytecode of musclefit's modules is cached (an editable
+    # install writes it at the first import); a machine with PYTHONDONTWRITEBYTECODE set
+    # would compile every module in every process (about 0.1-0.2 s here): the cache goes to
+    # a folder of this run, and one untimed process writes it
+    env = single_thread_env()
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    env["PYTHONPYCACHEPREFIX"] = str(tmp / "pycache")
+    out["cli_bytecode"] = "cached (PYTHONPYCACHEPREFIX, one untimed process first)"
     for t in cfg.e2e_trials:
         f = file_of(t, nd or motions[t].n_frames)
         res_file = tmp / f"cli_{t}.csv"
         cmd = [sys.executable, "-m", "musclefit.cli", "solve", f, "-o", str(res_file), "-q", "--accept-unsolved",
                "--force"]
+        subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=env)
         walls = []
         for _ in range(cfg.e2e_repeats):  # fresh processes; the median is reported
             t0 = time.perf_counter()
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=single_thread_env())
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=env)
             walls.append(time.perf_counter() - t0)
             if proc.returncode != 0:
                 break
@@ -488,7 +497,7 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
     cmd = [sys.executable, "-m", "musclefit.cli", "solve", f, "--model", "das4_shoulder_barrientos2005", "--passive",
            "-o", str(res_file), "-q", "--accept-unsolved"]
     t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=single_thread_env())
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=env)
     wall = time.perf_counter() - t0
     n = nd or motions[t].n_frames
     m = re.search(r"solve time: ([0-9.]+) s", proc.stdout)
