@@ -78,6 +78,10 @@ HIGHS_STATUS = {"kOptimal": "optimal", "kInfeasible": "infeasible",
                     "kHighsInterrupt")}}
 
 _ACTIVE, _LOWER, _EQ = 1, 2, 5   # DAQP sense bits
+_B_LOWER, _B_BASIC, _B_UPPER, _B_ZERO, _B_NONBASIC = 0, 1, 2, 3, 4   # HighsBasisStatus values
+#: Primal and dual feasibility tolerance (relative) of a basis re-used by :class:`MinmaxLP`;
+#: HiGHS solves to 1e-10.
+BASIS_TOL = 1e-9
 _LP_FAILED = -100                # solve_many's flag of a min-max frame whose LP stage failed
 _LAPACK = None
 
@@ -303,6 +307,14 @@ class MinmaxLP:
     Row-wise matrix: the dense reduced rows, then one row ``e_i y_i - t`` per muscle
     (pattern fixed per size, values per frame). ``basis``: the previous frame's simplex
     basis (warm start; a cold solve takes ~170 simplex iterations, a warm one 0-5).
+
+    Before HiGHS runs, the previous frame's optimal basis is tried on this frame
+    (:meth:`_verified`): its basic solution is computed with one dense solve, and if it
+    is primal and dual feasible (to :data:`BASIS_TOL`) it is this frame's optimum, the
+    same vertex HiGHS's warm start would begin from and stop at (HiGHS's own set-up of
+    the model, the scaling and the factorisation cost more than the LP's iterations).
+    Otherwise HiGHS solves the frame from that basis as before. ``reused`` counts the
+    frames answered by the verified basis.
     """
 
     def __init__(self):
@@ -315,12 +327,26 @@ class MinmaxLP:
         # presolve off: on these small dense LPs it costs more than it saves (4.2 vs
         # 2.9 ms cold, measured) and it would discard the warm-start basis
         self.highs.setOptionValue("presolve", "off")
+        # no scaling (the LP is already in the scaled variables z = c y) and devex pricing
+        # (a warm start runs 0-5 iterations: steepest-edge weights cost more to set up than
+        # they save): the batched ABD01 min-max, side by side, 0.75-0.77 against 0.99-1.21 ms
+        # a frame with HiGHS on every frame, t* equal to 1e-13 relative on all 1,091 frames
+        self.highs.setOptionValue("simplex_scale_strategy", 0)
+        self.highs.setOptionValue("simplex_dual_edge_weight_strategy", 1)
         self._shape = None
+        self._basis = None     # the HiGHS basis of the last optimum this instance found
+        self._status = None    # its column and row statuses as arrays (HighsBasisStatus values)
+        self.reused = 0
 
     def solve(self, rows, lo, hi, e, f, clo, chi, basis=None):
         """Returns ``(status, t*, HiGHS's word, basis)`` (``t*`` and basis None unless optimal)."""
         nr, nO = rows.shape
         k = e.size
+        if basis is not None and basis is self._basis:
+            t = self._verified(rows, lo, hi, e, f, clo, chi)
+            if t is not None:
+                self.reused += 1
+                return "optimal", t, "Optimal (the previous frame's basis, verified)", basis
         if self._shape != (nr, nO, k):
             self._shape = (nr, nO, k)
             self._ptr = np.concatenate([np.arange(0, nr * nO, nO), nr * nO + 2 * np.arange(k + 1)]).astype(np.int32)
@@ -344,7 +370,99 @@ class MinmaxLP:
         ms = H.getModelStatus()
         st = HIGHS_STATUS.get(ms.name, "failed")
         t = float(H.getSolution().col_value[-1]) if st == "optimal" else None
-        return st, t, H.modelStatusToString(ms), (H.getBasis() if st == "optimal" else None)
+        if st != "optimal":
+            return st, t, H.modelStatusToString(ms), None
+        b = H.getBasis()
+        self._basis = b
+        self._status = (np.array([int(x) for x in b.col_status]), np.array([int(x) for x in b.row_status]))
+        return st, t, H.modelStatusToString(ms), b
+
+    def _verified(self, rows, lo, hi, e, f, clo, chi):
+        """``t*`` of this frame at the last optimal basis, or None when that basis is not
+        optimal here (or not usable: a status other than at a bound or basic, an infinite
+        bound, a singular basis matrix).
+
+        Columns ``(z, t)``; rows: the reduced rows ``R z`` in ``[lo, hi]``, then the muscle
+        rows ``e_i z_i - t <= f_i``. At the basis, a nonbasic ``z_i`` sits at the bound
+        its status names; a basic ``z_i`` whose muscle row is tight is ``(f_i + t) / e_i``;
+        the other basic ``z_i`` (set ``F``) and ``t`` are the unknowns ``u``, fixed by the
+        tight reduced rows and the tight muscle rows of nonbasic ``z_i``: one square solve
+        ``M u = r``, and ``M^T v = (1, 0, ...)`` for the duals ``v`` of those rows. The basis
+        is optimal when every row and bound holds (to :data:`BASIS_TOL`) and every dual and
+        reduced cost has the sign of its bound (the multiplier of a row or column whose two
+        bounds are equal is free).
+        """
+        cs, rs = self._status
+        nr, nO = rows.shape
+        k = e.size
+        if nO != k or cs.size != k + 1 or rs.size != nr + k or cs[k] != _B_BASIC:
+            return None
+        zs, rr, mr = cs[:k], rs[:nr], rs[nr:]
+        # (ndarray methods, not np.any: on arrays this small the function wrappers cost more
+        # than the work)
+        if (zs == _B_NONBASIC).any() or (rr == _B_NONBASIC).any() or ((mr != _B_BASIC) & (mr != _B_UPPER)).any():
+            return None
+        zb = zs == _B_BASIC
+        tight = mr == _B_UPPER                  # e_i z_i - t = f_i
+        tb = zb & tight                         # z_i = (f_i + t) / e_i
+        F = np.flatnonzero(zb & ~tight)         # free unknowns beside t
+        Mn = np.flatnonzero(~zb & tight)        # fix t through a z_i at its bound
+        Rt = np.flatnonzero(rr != _B_BASIC)     # tight reduced rows
+        nt = Rt.size
+        if nt + Mn.size != 1 + F.size or (e[tb] == 0.0).any():
+            return None
+        z = np.where(zs == _B_LOWER, clo, np.where(zs == _B_UPPER, chi, 0.0))
+        z[zb] = 0.0
+        beta = np.zeros(k)
+        beta[tb] = 1.0 / e[tb]
+        z[tb] = f[tb] * beta[tb]                # z = z0 + beta t + (unit columns of F) u_F
+        Rr = rows[Rt]
+        M = np.zeros((nt + Mn.size, 1 + F.size))
+        rhs = np.empty(nt + Mn.size)
+        M[:nt, 0] = Rr @ beta
+        M[:nt, 1:] = Rr[:, F]
+        rhs[:nt] = np.where(rr[Rt] == _B_LOWER, lo[Rt], hi[Rt]) - Rr @ z
+        M[nt:, 0] = -1.0
+        rhs[nt:] = f[Mn] - e[Mn] * z[Mn]
+        if not np.isfinite(rhs).all():
+            return None
+        try:
+            Minv = np.linalg.inv(M)
+        except np.linalg.LinAlgError:
+            return None
+        u = Minv @ rhs
+        v = Minv[0]                             # M^T v = (1, 0, ...): the first row of M^-1
+        t = float(u[0])
+        z += beta * t
+        z[F] = u[1:]
+        tol = BASIS_TOL
+        # primal: the bounds, the reduced rows and the muscle rows, as one violation vector
+        sz = 1.0 + np.abs(z)
+        r = rows @ z
+        sr = 1.0 + np.abs(rows) @ sz
+        viol = np.concatenate([(clo - z) / sz, (z - chi) / sz, (lo - r) / sr, (r - hi) / sr,
+                               (e * z - t - f) / (1.0 + np.abs(e) * sz + abs(t))])
+        if not viol.max() <= tol:               # (NaN fails too)
+            return None
+        # dual: v = (y on the tight reduced rows, w on the tight rows of nonbasic z)
+        y = v[:nt]
+        w = np.zeros(k)                          # the muscle rows' duals (0 where not tight)
+        w[Mn] = v[nt:]
+        Ry = Rr.T @ y                            # R^T y over the columns
+        w[tb] = -Ry[tb] / e[tb]
+        d = -(e * w + Ry)                        # reduced costs of z (0 for the basic ones)
+        dtol = tol * max(1.0, float(np.abs(v).max(initial=0.0)))
+        st = rr[Rt]
+        free_r = lo[Rt] == hi[Rt]                # an equality row's multiplier is free
+        free_z = clo == chi
+        bad = np.concatenate([
+            w[tight],                                                        # rows at upper: <= 0
+            np.where(free_r, 0.0, np.where(st == _B_LOWER, -y, np.where(st == _B_UPPER, y, np.abs(y)))),
+            np.abs(d[zb]) / (1.0 + np.abs(e[zb])),                            # accuracy of the solve
+            np.where(zb | free_z, 0.0, np.where(zs == _B_LOWER, -d, np.where(zs == _B_UPPER, d, np.abs(d))))])
+        if not bad.max(initial=0.0) <= dtol:
+            return None
+        return t
 
 
 class DaqpCompiled:
