@@ -432,18 +432,20 @@ class ResultsWriter:
 
     def _append_csv_pandas(self, table, num: list) -> None:
         """CSV from a pandas table: the cells of ``Table.from_pandas`` of the rounded table
-        (NaN and missing text as empty cells), the numbers rounded at once and handed to Arrow
-        from their buffers (``from_pandas`` of the whole table, and setting the rounded
-        columns back into a copy, were most of the time of writing a trial)."""
+        (NaN and missing text as empty cells), the numbers of each block rounded together
+        and handed to Arrow from their buffers (``from_pandas`` of the whole table, and
+        setting the rounded columns back into a copy, were most of the time of writing a
+        trial)."""
         import pyarrow as pa
         import pyarrow.csv as pacsv
 
-        values = round_significant(table[num].to_numpy(dtype=float), DIGITS)
         pos = {c: j for j, c in enumerate(num)}
         names = [str(c) for c in table.columns]
         for start in range(0, len(table), CSV_BLOCK):
-            sl = slice(start, start + CSV_BLOCK)
-            cols = [_float_array(values[sl, pos[c]]) if c in pos else pa.Array.from_pandas(table[c].iloc[sl])
+            block = table.iloc[start:start + CSV_BLOCK]
+            # a block at a time: the rounding's temporaries are several times the numbers
+            values = round_significant(block[num].to_numpy(dtype=float), DIGITS)
+            cols = [_float_array(values[:, pos[c]]) if c in pos else pa.Array.from_pandas(block[c])
                     for c in table.columns]
             pacsv.write_csv(pa.Table.from_arrays(cols, names=names), self._fh,
                             pacsv.WriteOptions(quoting_style="needed", include_header=self.rows == 0 and start == 0))

@@ -62,6 +62,28 @@ def test_csv_opens_with_every_reader_default(tmp_path, unsolved_results):
     assert t.loc[~bad, "force.delt_scap_1"].notna().all()
 
 
+def test_a_long_table_is_written_in_bounded_memory(tmp_path, unsolved_results):
+    """A table in memory (``solve_motion`` of a long motion) is rounded and written a block
+    at a time: the writer's peak allocation stays near one block's rounding, not a few
+    copies of the whole table (which took a 100,000-frame run from 0.7 to 1.2 GB)."""
+    import tracemalloc
+
+    from musclefit import results
+
+    t = unsolved_results.table
+    big = pd.concat([t] * (6 * results.CSV_BLOCK // len(t) + 1), ignore_index=True)  # 6 blocks
+    numeric = big.select_dtypes("number").to_numpy().nbytes
+    tracemalloc.start()
+    try:
+        Results(big, unsolved_results.metadata, []).to_csv(tmp_path / "long.csv")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 2.0 * numeric, (peak, numeric)  # whole-table rounding: 5x
+    back = pd.read_csv(tmp_path / "long.csv")
+    assert len(back) == len(big) and list(back.columns) == list(big.columns)
+
+
 def test_csv_sidecar_has_the_metadata_and_the_checksum(tmp_path, unsolved_results):
     import hashlib
 
