@@ -7,7 +7,7 @@ Usage::
 
 This machine is shared: its speed drifts by tens of per cent between runs of
 ``benchmarks/run.py`` minutes apart (DAQP's own time, unchanged code, 0.05 against 0.09 ms a
-frame in two runs of one day). A change is measured here instead, both versions in turn,
+frame in two runs a day apart). A change is measured here instead, both versions in turn,
 ``--rounds`` times, so that the drift falls on both: the ratio of the medians is the change.
 
 Each version runs from its own git worktree (``--base``, ``--new``: commits; ``--new`` "."
