@@ -45,3 +45,29 @@ def test_a_library_of_an_older_compile_tag_is_removed_when_its_replacement_is_st
     assert new.exists() and folder.manifest(new).exists()
     assert not old.exists() and not folder.manifest(old).exists()
     assert other.exists()
+
+
+def test_a_compiler_without_the_flags_compiles_at_plain_O2(tmp_path):
+    """A C compiler that refuses ``-fno-semantic-interposition`` (an old or another one) is run
+    again with plain -O2 instead of failing the compile."""
+    import os
+    import stat
+
+    import musclefit.model as mm
+
+    log = tmp_path / "calls.txt"
+    cc = tmp_path / "oldcc"
+    cc.write_text("#!/bin/sh\n"
+                  f"echo \"$@\" >> {log}\n"
+                  "for a in \"$@\"; do case \"$a\" in -fno-semantic-interposition) "
+                  "echo 'unrecognized option' >&2; exit 1;; esac; done\n"
+                  "while [ $# -gt 1 ]; do shift; done; : > \"$1\"\n")
+    cc.chmod(cc.stat().st_mode | stat.S_IEXEC)
+    src, out = tmp_path / "g.c", tmp_path / "g.so"
+    src.write_text("int f(void) { return 1; }\n")
+    r = mm._run_compiler(str(cc), src, out)
+    calls = log.read_text().splitlines()
+    assert r.returncode == 0 and out.exists() and len(calls) == 2
+    assert "-fno-semantic-interposition" in calls[0] and calls[1].split()[0] == "-O2"
+    assert "-fno-semantic-interposition" not in calls[1]
+    assert os.fspath(src) in calls[1]

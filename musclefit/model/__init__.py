@@ -291,11 +291,23 @@ def _discard_other_tags(folder, lib: Path) -> None:
             folder.discard(other)
 
 
+def _run_compiler(cc: str, src: Path, out: Path):
+    """``cc`` with :data:`COMPILE_FLAGS` on ``src``; a compiler that refuses them (one without
+    the two ``-f`` flags) is run again with plain ``-O2``: the same numbers, slower."""
+    import subprocess
+
+    r = subprocess.run([cc, *COMPILE_FLAGS, "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
+                       text=True)
+    if r.returncode != 0:
+        r = subprocess.run([cc, COMPILE_FLAGS[0], "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
+                           text=True)
+    return r
+
+
 def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n_elements: int):
     """Compile ``geometry`` (and the model's ``frame_data``) to a shared library, store it as
     cache entry ``lib`` and load it."""
     import shutil
-    import subprocess
 
     cc = shutil.which(os.environ.get("CC", "gcc")) or shutil.which("cc")
     if cc is None:
@@ -321,8 +333,7 @@ def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n
         finally:
             os.chdir(cwd)
         out = tmp / "geometry.so"
-        r = subprocess.run([cc, *COMPILE_FLAGS, "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
-                           text=True)
+        r = _run_compiler(cc, src, out)
         if r.returncode != 0:
             raise ModelFileError(f"compiling the geometry of {spec.path} failed: {r.stderr[-2000:]}")
         data = out.read_bytes()
