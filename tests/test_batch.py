@@ -258,7 +258,10 @@ def test_ctrl_c_leaves_complete_trials_and_the_same_command_resumes(tmp_path, cl
     d = tmp_path / "motions"
     d.mkdir()
     for n in ("ABD01", "ABD02", "ABD03", "FLX01", "FLX02", "FLX03"):
-        _write_short(SETH / f"{n}.csv", d / f"{n}.csv", step=8)  # about 100 frames each
+        # about 400 frames each: the five trials left when the first is written take seconds,
+        # so that the Ctrl-C below finds them unsolved however fast a frame is solved (at 100
+        # frames a trial, a faster solve once let the whole batch finish before the signal)
+        _write_short(SETH / f"{n}.csv", d / f"{n}.csv", step=2)
     out = tmp_path / "out"
     code = ("import sys, argparse\nfrom musclefit import batch\n"
             "p = argparse.ArgumentParser(); s = p.add_subparsers(); batch.add_parser(s)\n"
@@ -268,9 +271,10 @@ def test_ctrl_c_leaves_complete_trials_and_the_same_command_resumes(tmp_path, cl
     t0 = time.time()
     while not list(out.glob("subject=*/trial=*/part-0.parquet")) and time.time() - t0 < 60 and p.poll() is None:
         time.sleep(0.05)
+    waited = time.time() - t0
     os.killpg(p.pid, signal.SIGINT)  # as Ctrl-C in a terminal: the whole process group
     stdout, stderr = p.communicate(timeout=60)
-    assert p.returncode == 130, stderr
+    assert p.returncode == 130, f"after {waited:.1f} s: {stderr}\n{stdout}"
     assert "interrupted: " in stderr and "run the same command again to resume" in stderr
     assert "Traceback" not in stderr and "Traceback" not in stdout
     done = _parts(out)
