@@ -28,7 +28,7 @@ def _nnz(s) -> int:
     return s[2 + ncol]
 
 
-class _Compiled:
+class CompiledFunction:
     """One function of a CasADi-generated library, dense inputs and outputs, evaluated frame
     by frame through ctypes into numpy arrays (what :class:`NativeGeometry` calls)."""
 
@@ -99,9 +99,9 @@ class NativeGeometry:
         self.lib = ctypes.CDLL(str(library))
         self.k = n_elements
         self._check_shapes(library)
-        self.geometry = _Compiled(self.lib, "geometry")
+        self.geometry = CompiledFunction(self.lib, "geometry")
         try:
-            fd = _Compiled(self.lib, "frame_data")
+            fd = CompiledFunction(self.lib, "frame_data")
         except AttributeError:
             fd = None
         self.frame_data = fd if fd is not None and fd.dense() and fd.shapes_in == self.geometry.shapes_in else None
