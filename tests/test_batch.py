@@ -258,12 +258,13 @@ def test_ctrl_c_leaves_complete_trials_and_the_same_command_resumes(tmp_path, cl
     d = tmp_path / "motions"
     d.mkdir()
     for n in ("ABD01", "ABD02", "ABD03", "FLX01", "FLX02", "FLX03"):
-        # about 400 frames each: the five trials left when the first is written take seconds,
-        # so that the Ctrl-C below finds them unsolved however fast a frame is solved (at 100
-        # frames a trial, a faster solve once let the whole batch finish before the signal)
-        _write_short(SETH / f"{n}.csv", d / f"{n}.csv", step=2)
+        _write_short(SETH / f"{n}.csv", d / f"{n}.csv", step=8)  # about 100 frames each
     out = tmp_path / "out"
-    code = ("import sys, argparse\nfrom musclefit import batch\n"
+    # a command started in a terminal, where Ctrl-C is live: a test run launched in the
+    # background (a non-interactive shell's `cmd &`) passes SIGINT down ignored, and Python
+    # keeps an ignored SIGINT ignored, so the batch would run to its end
+    code = ("import signal; signal.signal(signal.SIGINT, signal.default_int_handler)\n"
+            "import sys, argparse\nfrom musclefit import batch\n"
             "p = argparse.ArgumentParser(); s = p.add_subparsers(); batch.add_parser(s)\n"
             "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))\n")
     cmd = [sys.executable, "-c", code, "batch", str(d), "-o", str(out), "--workers", "1", "-q"]
