@@ -267,16 +267,19 @@ def _compiled_geometry(folder, spec, path: Path, label: str, key: str, geometry,
     return _compile_geometry(folder, spec, path, lib, key, geometry(), n_elements)
 
 
-def _merged(geometry):
+def _merged(geometry, dense: bool = False):
     """``geometry`` with its common subexpressions merged (CasADi's ``cse`` option), for code
-    generation: the same function, evaluated by the same operations, with fewer of them."""
+    generation: the same function, evaluated by the same operations, with fewer of them;
+    ``dense``: its outputs densified (structural zeros written as zeros)."""
     import casadi as ca
 
     if not geometry.is_a("SXFunction"):
         return geometry
     ins = geometry.sx_in()
-    return ca.Function(geometry.name(), ins, geometry.call(ins), geometry.name_in(), geometry.name_out(),
-                       {"cse": True})
+    outs = geometry.call(ins)
+    if dense:
+        outs = [ca.densify(o) for o in outs]
+    return ca.Function(geometry.name(), ins, outs, geometry.name_in(), geometry.name_out(), {"cse": True})
 
 
 def _discard_other_tags(folder, lib: Path) -> None:
@@ -323,9 +326,7 @@ def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n
         # dense: evaluated natively too (musclefit.model.native)
         from .shoulder import build_frame_data
 
-        fd = build_frame_data(spec)
-        cg.add(ca.Function("frame_data", fd.sx_in(), [ca.densify(o) for o in fd.call(fd.sx_in())], fd.name_in(),
-                           fd.name_out(), {"cse": True}))
+        cg.add(_merged(build_frame_data(spec), dense=True))
         cwd = os.getcwd()
         try:
             os.chdir(tmp)  # CasADi writes the generated file into the current folder

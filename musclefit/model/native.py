@@ -98,8 +98,8 @@ class NativeGeometry:
     def __init__(self, library: str | Path, n_elements: int):
         self.lib = ctypes.CDLL(str(library))
         self.k = n_elements
+        self.geometry = CompiledFunction(self.lib, "geometry")  # reads its metadata only
         self._check_shapes(library)
-        self.geometry = CompiledFunction(self.lib, "geometry")
         try:
             fd = CompiledFunction(self.lib, "frame_data")
         except AttributeError:
@@ -109,19 +109,15 @@ class NativeGeometry:
     def _check_shapes(self, library) -> None:
         """Refuse a library whose inputs and outputs are not this model's: it would write past
         the arrays of :meth:`__call__` (a library of another model under the right name)."""
-        lib = self.lib
-        if int(lib.geometry_n_in()) != 5 or int(lib.geometry_n_out()) != 5:
+        g = self.geometry
+        if g.n_in != 5 or g.n_out != 5:
             raise ValueError(f"{library}: not a musclefit geometry library")
         want_in = [(3, 3, 9)] * 3 + [(1, 1, 1)] * 2
         want_out = [(self.k, 1, self.k), (18, self.k, 18 * self.k), (3, 3, 9), (3, 4, 12)]
-        for which, want in (("in", want_in), ("out", want_out)):
-            sp = getattr(lib, f"geometry_sparsity_{which}")
-            sp.restype = ctypes.POINTER(_int)
-            sp.argtypes = [_int]
-            for i, (nrow, ncol, nnz) in enumerate(want):
-                s = sp(i)
-                if not s or (s[0], s[1]) != (nrow, ncol) or _nnz(s) != nnz:
-                    raise ValueError(f"{library}: its geometry {which}put {i} is not {nrow} x {ncol} dense "
+        for which, want, have in (("in", want_in, g.shapes_in), ("out", want_out, g.shapes_out)):
+            for i, w in enumerate(want):
+                if have[i] != w:
+                    raise ValueError(f"{library}: its geometry {which}put {i} is not {w[0]} x {w[1]} dense "
                                      f"(a library of another model?)")
 
     @staticmethod
