@@ -65,10 +65,13 @@ class DiagnosisLP:
 
     Each frame's LP is passed whole (its numbers change) and started from the previous
     frame's optimal basis when the sizes match: consecutive infeasible frames are close, so
-    the simplex needs a few iterations instead of a cold solve. Measured on ABD01 with seed
-    001's parameters and ``--passive`` (585 infeasible frames, under cProfile): 1.1 ms a frame
-    against 9.8 ms through ``scipy.optimize.linprog`` (its checks, conversions and a cold
-    start).
+    the simplex needs a few iterations instead of a cold solve. Before HiGHS runs, that
+    basis is tried on the new frame (:func:`_strength_vertex`): when it is still optimal,
+    its vertex is the answer, the one HiGHS's warm start would begin from and stop at,
+    without setting the model up (``reused`` counts those frames).
+    Measured on ABD01 with seed 001's parameters and ``--passive`` (585 infeasible frames,
+    under cProfile): 1.1 ms a frame with HiGHS on every frame, against 9.8 ms through
+    ``scipy.optimize.linprog`` (its checks, conversions and a cold start).
     ``s*`` is unique; where the LP is degenerate the vertex, and so which elements are "at
     their limit", may depend on the start.
     """
@@ -82,15 +85,25 @@ class DiagnosisLP:
         self.h.setOptionValue("presolve", "off")   # it would discard the warm basis
         self.basis = None
         self.shape = None
+        self._status = None
+        self.reused = 0
 
-    def solve(self, c, A_ub, b_ub, A_eq, b_eq, lo, hi):
+    def solve(self, c, A_ub, b_ub, A_eq, b_eq, lo, hi, strength=None):
         """``min c x  s.t.  A_ub x <= b_ub,  A_eq x = b_eq,  lo <= x <= hi``.
 
+        ``strength``: ``(muscle columns, active ranges)`` when this is :func:`diagnose`'s
+        LP (the first rows of ``A_ub`` its strength rows, the last column ``s``, the
+        objective ``s``): the previous basis is then tried first.
         Returns ``(status, x)``: status 0 optimal, 2 infeasible, 4 other (as linprog).
         """
         A = np.vstack([A_ub, A_eq])
         rlo = np.concatenate([np.full(A_ub.shape[0], -np.inf), b_eq])
         rhi = np.concatenate([b_ub, b_eq])
+        if strength is not None and self._status is not None and self.shape == A.shape:
+            x = _strength_vertex(A, rlo, rhi, lo, hi, *self._status, *strength)
+            if x is not None:
+                self.reused += 1
+                return 0, x
         nz = A != 0.0
         idx = np.nonzero(nz)[1].astype(np.int32)
         ptr = np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int32)
@@ -106,9 +119,121 @@ class DiagnosisLP:
         ms = h.getModelStatus().name
         if ms == "kOptimal":
             self.basis, self.shape = h.getBasis(), A.shape
+            self._status = _statuses(self.basis)
             return 0, np.asarray(h.getSolution().col_value)
-        self.basis = None
+        self.basis = self._status = None
         return (2 if ms == "kInfeasible" else 4), None
+
+
+#: Primal and dual feasibility tolerance (relative) of a re-used basis (HiGHS's own are 1e-7).
+BASIS_TOL = 1e-9
+_LOWER, _BASIC, _UPPER, _ZERO, _NONBASIC = 0, 1, 2, 3, 4   # HighsBasisStatus values
+
+
+def _statuses(basis):
+    """(column statuses, row statuses) of a HiGHS basis as int arrays."""
+    return (np.array([int(v) for v in basis.col_status], dtype=np.int8),
+            np.array([int(v) for v in basis.row_status], dtype=np.int8))
+
+
+def _strength_vertex(A, rlo, rhi, lo, hi, cs, rs, mi, a, tol=BASIS_TOL):
+    """The vertex of the basis ``(cs, rs)`` of the strength LP if it is optimal here, else
+    None (also when the basis is not usable: a status other than basic or at a bound, an
+    infinite bound where a variable sits, a singular system).
+
+    Columns ``(x, s)``, objective ``s``; rows ``A`` in ``[rlo, rhi]``: first the strength
+    rows ``x_i - a_i s <= p_i`` of the muscle columns ``mi``, then the others. At the
+    basis, a nonbasic column sits at the bound its status names; a basic muscle whose
+    strength row is tight is ``p_i + a_i s`` (eliminated, so that the system stays small);
+    the other basic columns and ``s`` (if basic) are the unknowns ``u``, fixed by the other
+    tight rows: one square solve ``M u = r``, and ``M^T v = (1, 0, ...)`` for their duals.
+    Optimal when every row and bound holds and every dual and reduced cost has its sign
+    (``<= 0`` for a row at its upper bound; free for an equality; a column's at its bound
+    side), all to ``tol``.
+    """
+    nrow, ncol = A.shape
+    n, k = ncol - 1, mi.size
+    if cs.size != ncol or rs.size != nrow or (rs == _NONBASIC).any() or (rs == _ZERO).any() \
+            or (cs == _NONBASIC).any():
+        return None
+    eq = rlo == rhi
+    rm = rs[:k]
+    cb = cs == _BASIC
+    tb = np.zeros(ncol, bool)                  # basic muscles on their tight strength row
+    tb[mi] = cb[mi] & (rm == _UPPER)
+    unk = np.flatnonzero(cb & ~tb)              # the unknowns (s last if basic)
+    tight = rs != _BASIC
+    tight[:k] &= ~tb[mi]                        # the eliminated rows are not in the system
+    T = np.flatnonzero(tight)
+    if T.size != unk.size:
+        return None
+    z = np.where(cs == _LOWER, lo, np.where(cs == _UPPER, hi, 0.0))
+    z[cb] = 0.0
+    z[mi] = np.where(tb[mi], lo[mi], z[mi])    # x_i = p_i + a_i s (lo of a muscle is p_i)
+    beta = np.zeros(ncol)                       # x = z + beta s + (unit columns of unk) u
+    beta[mi] = np.where(tb[mi], a, 0.0)
+    beta[n] = 1.0 if cb[n] else 0.0
+    if not np.isfinite(z).all():
+        return None
+    bound = np.where(rs[T] == _LOWER, rlo[T], rhi[T])
+    if not np.isfinite(bound).all():
+        return None
+    AT = A[T]
+    M = AT[:, unk]
+    if cb[n]:                                   # s is an unknown: its column carries beta
+        M[:, -1] = AT @ beta
+    try:
+        Minv = np.linalg.inv(M) if unk.size else np.zeros((0, 0))
+    except np.linalg.LinAlgError:
+        return None
+    u = Minv @ (bound - AT @ z)
+    x = z.copy()
+    if cb[n]:
+        x[unk[:-1]] = u[:-1]
+        x += beta * u[-1]
+        v = Minv[-1]                            # M^T v = (0, ..., 0, 1): the last row of M^-1
+    else:
+        x[unk] = u
+        v = np.zeros(unk.size)                  # the objective s does not move: duals 0
+    sx = 1.0 + np.abs(x)
+    ax = A @ x
+    sa = 1.0 + np.abs(A) @ sx
+    viol = np.concatenate([(lo - x) / sx, (x - hi) / sx, (rlo - ax) / sa, (ax - rhi) / sa])
+    if not viol.max(initial=-np.inf) <= tol:  # (NaN fails too)
+        return None
+    y = np.zeros(nrow)                          # the row duals
+    y[T] = v
+    # an eliminated row's dual makes its basic muscle's reduced cost 0: d_i = -(A^T y)_i - y_row
+    y[:k] = np.where(tb[mi], -(AT[:, mi].T @ v), y[:k])
+    c = np.zeros(ncol)
+    c[n] = 1.0
+    d = c - A.T @ y
+    dtol = tol * max(1.0, float(np.abs(y).max(initial=0.0)))
+    col_bad = np.where(lo == hi, 0.0, np.where(cb, np.abs(d), np.where(cs == _LOWER, -d, np.where(cs == _UPPER, d,
+                                                                                               np.abs(d)))))
+    row_bad = np.where(eq | (rs == _BASIC), 0.0, np.where(rs == _LOWER, -y, y))
+    if not max(col_bad.max(initial=0.0), row_bad.max(initial=0.0)) <= dtol:
+        return None
+    return x
+
+
+_GROUPS: dict = {}
+
+
+def _group_arrays(groups):
+    """(names, flat element indices, group of each, sizes) of a group mapping, cached."""
+    hit = _GROUPS.get(id(groups))
+    if hit is not None and hit[0] is groups and hit[1] == len(groups):
+        return hit[2]
+    names = list(groups)
+    flat = np.array([i for g in names for i in groups[g]], dtype=np.intp)
+    gid = np.repeat(np.arange(len(names)), [len(groups[g]) for g in names])
+    sizes = np.array([len(groups[g]) for g in names], dtype=np.intp)
+    out = (names, flat, gid, sizes)
+    if len(_GROUPS) > 16:
+        _GROUPS.clear()
+    _GROUPS[id(groups)] = (groups, len(groups), out)
+    return out
 
 
 def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray | None = None,
@@ -158,7 +283,7 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
     c = np.zeros(n + 1)
     c[n] = 1.0
     A_eq = np.hstack([A, np.zeros((m, 1))])
-    status, xs = lp.solve(c, np.vstack(rows), np.concatenate(rhs), A_eq, b, lo, hi)
+    status, xs = lp.solve(c, np.vstack(rows), np.concatenate(rhs), A_eq, b, lo, hi, strength=(mi, a))
     unbalanced: tuple = ()
     if gap_vector is not None:
         g = np.asarray(gap_vector, float)
@@ -168,8 +293,9 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
         s = float(xs[n])
         x = xs[:n]
         at = x[mi] >= p + s * a - AT_LIMIT_TOL * np.maximum(a, 1.0) * max(s, 1.0)
-        at_limit = {gname: (int(at[list(idx)].sum()), len(idx)) for gname, idx in groups.items()
-                    if at[list(idx)].any()}
+        names, flat, gid, sizes = _group_arrays(groups)
+        cnt = np.bincount(gid, weights=at[flat].astype(float), minlength=len(names)) if flat.size else np.zeros(0)
+        at_limit = {names[g]: (int(cnt[g]), int(sizes[g])) for g in np.flatnonzero(cnt > 0)}
         return Diagnosis(s, unbalanced, at_limit)
     # no strength suffices: find the constraint that cannot be met
     limiting = "the equilibrium cannot be met within the bounds of the joint and contact forces"

@@ -97,8 +97,9 @@ def test_summary_groups_the_frames():
 
 
 def test_warm_started_lp_finds_linprogs_factor_on_consecutive_frames():
-    """The re-used HiGHS instance (started from the previous frame's basis) finds the same
-    smallest strength factor as a cold ``scipy.optimize.linprog`` of the same LP."""
+    """The re-used HiGHS instance (the previous frame's basis verified on this frame, or
+    HiGHS started from it) finds the same smallest strength factor as a cold
+    ``scipy.optimize.linprog`` of the same LP."""
     from scipy.optimize import linprog
 
     import musclefit
@@ -133,3 +134,5 @@ def test_warm_started_lp_finds_linprogs_factor_on_consecutive_frames():
         assert d.strength_factor == pytest.approx(r.x[n], rel=1e-7, abs=1e-9)
         factors.append(d.strength_factor)
     assert max(factors) > 1.0 > min(factors)   # both feasible and infeasible frames were in the run
+    # both ways were taken: the previous basis verified on this frame, and HiGHS from it
+    assert 0 < lp.reused < len(factors), lp.reused

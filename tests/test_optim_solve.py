@@ -181,14 +181,14 @@ def test_claimed_infeasibility_is_verified(monkeypatch):
 
 
 def test_gap_without_clarabel_uses_bounded_least_squares(monkeypatch):
-    """If Clarabel is missing the gap comes from BVLS over the bounds (fixed variables,
-    lb == ub, moved across, which lsq_linear cannot take)."""
+    """Without Clarabel the gap still comes from the certified bounded least squares (with
+    a fixed variable, lb == ub, which stays at its value)."""
     import importlib
     front = importlib.import_module("musclefit.optim.solve")   # the module, not solve()
     p = one_joint((0.02, 0.04, 0.03), (100.0, 200.0, 50.0), 12.0, ub=(100.0, 200.0, 0.0))
     s = Solver(p, "activation2", "daqp", fallback=None)
     monkeypatch.setattr(front, "installed", lambda: ["daqp"])
     g, x, method = s.gap(p)
-    assert "lsq_linear" in method
+    assert "BVLS" in method and "certified" in method
     np.testing.assert_allclose(x, [100.0, 200.0, 0.0], atol=1e-9)
     np.testing.assert_allclose(g, [-2.0], atol=1e-9)

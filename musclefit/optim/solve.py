@@ -13,9 +13,10 @@ What the front door does around a backend, for every solve:
    ``max |A x - b|``, bound, inequality and cone violations must be below
    ``tol * (1 + scale)`` (``tol = 1e-6``); a claimed optimum that fails this is a failure;
 3. a claimed infeasibility is confirmed by the least-squares equilibrium gap
-   ``min ||A x - b||_2 over lb <= x <= ub, G x <= h, cones`` (an SOCP solved by Clarabel;
-   ``scipy.optimize.lsq_linear`` over the bounds alone if Clarabel is missing). If the
-   gap is below the equality tolerance, the claim was wrong: a failure;
+   ``min ||A x - b||_2 over lb <= x <= ub, G x <= h, cones`` (:mod:`musclefit.optim.gap`:
+   a bounded least squares, certified optimal for the exact problem, or else the SOCP in
+   Clarabel; over the bounds alone if Clarabel is missing). If the gap is below the
+   equality tolerance, the claim was wrong: a failure;
 4. a failure falls back once to a second backend (``fallback``) and says so;
 5. a confirmed infeasible frame is reported as ``"infeasible"`` with the gap and the
    equation where it is largest, or, with ``reserves=True``, re-solved with reserve
@@ -101,69 +102,6 @@ class Solution:
         return self.status.startswith("optimal")
 
 
-def _gap_clarabel(p: Problem):
-    """``min t s.t. ||A x - b|| <= t``, bounds, ``G x <= h``, cones, straight in Clarabel.
-
-    Conic form ``A_c z + s = b_c``, ``s`` in the cones, ``z = [x, t]``: zero cone for
-    fixed variables, nonnegative cone for the other finite bounds and for ``G``, one SOC
-    of size m + 1 for the gap and one SOC(3) per cone. ``A_c`` is filled as one dense
-    array and converted once (through cvxpy this took ~11 ms per frame on the shoulder;
-    stacking scipy.sparse blocks, 9 ms; this way about 3 ms, most of it Clarabel's own).
-    Returns None if Clarabel does not solve it.
-    """
-    import clarabel
-    import scipy.sparse as sp
-    n, m = p.n, p.m
-    fixed = p.lb == p.ub
-    ilb = np.flatnonzero(np.isfinite(p.lb) & ~fixed)
-    iub = np.flatnonzero(np.isfinite(p.ub) & ~fixed)
-    ifx = np.flatnonzero(fixed)
-    nG = 0 if p.G is None else p.G.shape[0]
-    nrow = ifx.size + ilb.size + iub.size + nG + m + 1 + 3 * len(p.cones)
-    Ac = np.zeros((nrow, n + 1))
-    bc = np.zeros(nrow)
-    cones = []
-    r = 0
-    if ifx.size:                                  # x_i = lb_i
-        Ac[r + np.arange(ifx.size), ifx] = 1.0
-        bc[r:r + ifx.size] = p.lb[ifx]
-        r += ifx.size
-        cones.append(clarabel.ZeroConeT(ifx.size))
-    if ilb.size:                                  # x - lb >= 0
-        Ac[r + np.arange(ilb.size), ilb] = -1.0
-        bc[r:r + ilb.size] = -p.lb[ilb]
-        r += ilb.size
-    if iub.size:                                  # ub - x >= 0
-        Ac[r + np.arange(iub.size), iub] = 1.0
-        bc[r:r + iub.size] = p.ub[iub]
-        r += iub.size
-    if nG:                                        # h - G x >= 0
-        Ac[r:r + nG, :n] = p.G
-        bc[r:r + nG] = p.h
-        r += nG
-    if ilb.size + iub.size + nG:
-        cones.append(clarabel.NonnegativeConeT(ilb.size + iub.size + nG))
-    Ac[r, n] = -1.0                               # (t, A x - b) in SOC(m + 1)
-    Ac[r + 1:r + 1 + m, :n] = -p.A_eq
-    bc[r + 1:r + 1 + m] = -p.b_eq
-    r += m + 1
-    cones.append(clarabel.SecondOrderConeT(m + 1))
-    for C in p.cones:                             # C x in SOC(3)
-        Ac[r:r + 3, :n] = -C
-        r += 3
-        cones.append(clarabel.SecondOrderConeT(3))
-    q = np.zeros(n + 1)
-    q[n] = 1.0
-    st = clarabel.DefaultSettings()
-    st.verbose = False
-    solver = clarabel.DefaultSolver(sp.csc_matrix((n + 1, n + 1)), q, sp.csc_matrix(Ac), bc, cones, st)
-    sol = solver.solve()
-    if sol.status != clarabel.SolverStatus.Solved:
-        return None
-    x = np.asarray(sol.x)[:n]
-    return p.A_eq @ x - p.b_eq, x, "clarabel SOCP over bounds, G, cones"
-
-
 class _Compiled:
     """A backend compiled for one standard-form structure (with timing)."""
 
@@ -222,6 +160,7 @@ class Solver:
         self._primary = _Compiled(self.backend_name, std, criterion, self.options)
         self._fallback = None
         self._reserve = None
+        self._gap = None
 
     # -- lazily compiled helpers -------------------------------------------------
     def _get_fallback(self, std):
@@ -245,22 +184,15 @@ class Solver:
     def gap(self, problem: Problem):
         """Least-squares equilibrium gap: ``min ||A x - b|| s.t. bounds, G, cones``.
 
-        Returns ``(gap_vector, x_ls, method)``; see the module docstring.
+        Returns ``(gap_vector, x_ls, method)``; see :mod:`musclefit.optim.gap` (a
+        certified bounded least squares, warm-started from this Solver's last gap;
+        Clarabel's SOCP where that cannot be certified).
         """
-        if "clarabel" in installed():
-            out = _gap_clarabel(problem)
-            if out is not None:
-                return out
-        from scipy.optimize import lsq_linear
-        # lsq_linear needs lb < ub strictly: move fixed variables (lb == ub) across
-        A, lb, ub = problem.A_eq, problem.lb, problem.ub
-        fx = lb == ub
-        xv = np.where(fx, lb, 0.0)
-        if (~fx).any():
-            r = lsq_linear(A[:, ~fx], problem.b_eq - A[:, fx] @ lb[fx], bounds=(lb[~fx], ub[~fx]),
-                           method="bvls")
-            xv[~fx] = r.x
-        return A @ xv - problem.b_eq, xv, "scipy lsq_linear (BVLS) over bounds only"
+        if self._gap is None:
+            from musclefit.optim.gap import GapSolver
+
+            self._gap = GapSolver(int(self.options.get("n_facets", 32)))
+        return self._gap(problem, clarabel_ok="clarabel" in installed())
 
     # -- the solve -------------------------------------------------------------
     def _run(self, comp, std, warm):
@@ -504,8 +436,9 @@ def solve_many(batch: ProblemBatch, criterion="activation2", backend: str = "aut
     warm : Solution, optional
         The solution before the first frame (e.g. the last of the previous chunk).
     check : bool
-        Validate the batch (vectorised, :meth:`ProblemBatch.check`) and each frame solved
-        per frame.
+        Validate the batch (vectorised, :meth:`ProblemBatch.check`: every frame's numbers,
+        and the structure they share), once; the frames solved per frame are not checked
+        again.
 
     Returns
     -------
@@ -547,9 +480,7 @@ def _iter_many(batch, crit, name, mod, reserves, fallback, options, warm, check)
                            criterion=crit.name, fallback_note="", build_time=bt.setup_time if j == 0 else 0.0,
                            solve_time=float(raw.solve_time[j]), iterations=int(raw.iterations[j]), extras=extras)
         else:
-            p = batch.problem(j)
-            if check:
-                p.check()
+            p = batch.problem(j)   # (checked with the batch: ProblemBatch.check covers each frame)
             if solver is None:
                 solver, built = _cached_solver(p, crit, name, fallback, reserves, options)
             else:
