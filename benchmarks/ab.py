@@ -20,7 +20,12 @@ version, in fresh processes with one BLAS thread:
 - ``e2e``: in one process, per trial and criterion, ``read_motion`` + ``solve_motion`` +
   ``Results.to_csv`` (the median of 3 passes after a 2-frame warm-up), frames/s;
 - ``process``: the whole ``musclefit solve <trial>.csv -o results.csv`` process (start-up,
-  imports, model load, read, solve, write; bytecode cached), wall seconds.
+  imports, model load, read, solve, write; bytecode cached), wall seconds;
+- ``half infeasible`` (``--infeasible``, default ABD01): ``musclefit solve`` with seed 001's
+  parameters and the passive model (``--model das4_shoulder_barrientos2005 --passive``, about
+  half the frames infeasible, each confirmed by its gap and diagnosed), the solve step's
+  frames/s as the command prints it (building the frames and solving them), as
+  ``benchmarks/run.py`` measures its half-infeasible target.
 
 Only the public API is called, so any version since the batched front door runs. Writes
 ``<out>/<name>.json`` and ``<out>/<name>.md`` (default ``benchmarks/results/ab_latest``).
@@ -29,6 +34,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import shutil
 import statistics
 import subprocess
@@ -105,6 +111,7 @@ def main(argv=None) -> int:
     ap.add_argument("--trials", default="ABD01,ABD21")
     ap.add_argument("--criteria", default="activation2,activation3,minmax")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--infeasible", default="ABD01", help="the trial of the half-infeasible measure ('' for none)")
     ap.add_argument("--out", default=str(HERE / "results"))
     ap.add_argument("--name", default="ab_latest")
     ap.add_argument("--render", metavar="JSON", help="only re-make the Markdown report of a saved run")
@@ -129,15 +136,20 @@ def main(argv=None) -> int:
         versions[label] = dict(rev=rev, src=src, commit=_rev(src),
                                env=_env(src, tmp / f"cache_{label}", tmp / f"pycache_{label}"))
     info = machine_info()
+    weak = "das4_shoulder_barrientos2005"
+    models = ["das4_shoulder"] + ([weak] if a.infeasible else [])
     for label, v in versions.items():  # each version's compiled geometry, as its users get it
         t0 = time.perf_counter()
-        r = subprocess.run([sys.executable, "-c", "import musclefit; m = musclefit.load_model(compiled=True); "
-                            "print(m.evaluator.compiled)"], env=v["env"], cwd=v["src"], capture_output=True, text=True)
+        r = subprocess.run([sys.executable, "-c", "import musclefit, sys\n"
+                            "for name in sys.argv[1:]:\n"
+                            "    assert musclefit.load_model(name, compiled=True).evaluator.compiled, name\n"
+                            "print(True)", *models], env=v["env"], cwd=v["src"], capture_output=True, text=True)
         v["compile_s"] = time.perf_counter() - t0
         if r.returncode != 0 or r.stdout.strip() != "True":
             raise SystemExit(f"ab.py: the {label} version did not compile its geometry: {r.stderr[-800:]}")
         print(f"[ab] {label} ({v['commit']}): geometry compiled in {v['compile_s']:.0f} s", flush=True)
     e2e = {label: {} for label in versions}
+    inf_key = f"{a.infeasible} barrientos2005 + passive (about half infeasible), solve step"
     proc = {label: {t: [] for t in trials} for label in versions}
     for rnd in range(a.rounds):
         for label, v in (versions.items() if rnd % 2 == 0 else reversed(list(versions.items()))):
@@ -164,6 +176,16 @@ def main(argv=None) -> int:
                 proc[label][t].append(time.perf_counter() - t0)
                 if p.returncode != 0:
                     raise SystemExit(f"ab.py: musclefit solve of the {label} version failed: {p.stderr[-800:]}")
+            if a.infeasible:
+                f = str(MOTIONS / f"{a.infeasible}.csv")
+                p = subprocess.run([sys.executable, "-m", "musclefit.cli", "solve", f, "--model", weak, "--passive",
+                                    "-o", str(tmp / f"inf_{label}.csv"), "-q", "--accept-unsolved", "--force"],
+                                   env=v["env"], cwd=v["src"], capture_output=True, text=True, timeout=3600)
+                m = re.search(r"solve time: ([0-9.]+) s \(([0-9.]+) frames/s", p.stdout)
+                if p.returncode != 0 or not m:
+                    raise SystemExit(f"ab.py: the half-infeasible run of the {label} version failed: "
+                                     f"{(p.stderr or p.stdout)[-800:]}")
+                e2e[label].setdefault(inf_key, []).append(float(m.group(2)))
         print(f"[ab] round {rnd + 1}/{a.rounds} done", flush=True)
     med = statistics.median
     rows = []
@@ -212,7 +234,9 @@ def render(res: dict) -> str:
     L.append("")
     L.append("End to end: `read_motion` + `solve_motion` + `Results.to_csv` in one process, the median of 3 passes "
              "after a 2-frame warm-up (criteria with `backend='auto'`). Process: `musclefit solve <trial>.csv -o "
-             "results.csv -q`, bytecode cached, the wall time of the process.")
+             "results.csv -q`, bytecode cached, the wall time of the process. Half infeasible: the solve step's "
+             "frames/s that `musclefit solve <trial>.csv --model das4_shoulder_barrientos2005 --passive` prints "
+             "(building the frames and solving them, each unsolved frame's gap and diagnosis included).")
     return "\n".join(L) + "\n"
 
 

@@ -205,6 +205,9 @@ _angle = st.floats(min_value=-170, max_value=170, allow_nan=False, allow_infinit
 def test_valid_tables_round_trip_exactly(tmp_path, rows):
     from musclefit.motion import Motion
 
+    # a first row that no radian reading fits: the values hypothesis draws can all be
+    # within +-6.28 (e.g. one row (0, -5, 0)), which the reader rightly takes for radians
+    rows = [(30.0, -90.0, 45.0)] + rows
     hum = np.radians(np.round(np.array(rows, float), 4))
     m = Motion(time=np.arange(len(rows)) * 0.01, humerus=hum, source="generated")
     p = tmp_path / "m.csv"
