@@ -140,7 +140,9 @@ class Solver:
         Backend options (e.g. ``n_facets`` for polygon backends, solver tolerances).
 
     A Solver owns solver workspaces that each ``solve`` overwrites: use one per thread.
-    It carries no warm-start state of its own; pass the previous Solution as ``warm``.
+    The solve carries no warm-start state of its own; pass the previous Solution as
+    ``warm``. Its gap (:meth:`gap`) keeps the last gap's bound pattern to start the next;
+    that changes only how fast it is found (the gap vector is unique).
     """
 
     def __init__(self, problem: Problem, criterion: str = "activation2", backend: str = "auto",
