@@ -66,9 +66,10 @@ class DiagnosisLP:
     Each frame's LP is passed whole (its numbers change) and started from the previous
     frame's optimal basis when the sizes match: consecutive infeasible frames are close, so
     the simplex needs a few iterations instead of a cold solve. Before HiGHS runs, that
-    basis is tried on the new frame (:func:`_strength_vertex`): when it is still optimal,
-    its vertex is the answer, the one HiGHS's warm start would begin from and stop at,
-    without setting the model up (``reused`` counts those frames).
+    basis is tried on the new frame by :func:`diagnose` (:func:`_strength_vertex`): when it
+    is still optimal, its vertex is the answer, the one HiGHS's warm start would begin from
+    and stop at, without building the LP or setting the model up (``reused`` counts those
+    frames).
     Measured on ABD01 with seed 001's parameters and ``--passive`` (585 infeasible frames,
     under cProfile): 1.1 ms a frame with HiGHS on every frame, against 9.8 ms through
     ``scipy.optimize.linprog`` (its checks, conversions and a cold start).
@@ -88,22 +89,15 @@ class DiagnosisLP:
         self._status = None
         self.reused = 0
 
-    def solve(self, c, A_ub, b_ub, A_eq, b_eq, lo, hi, strength=None):
-        """``min c x  s.t.  A_ub x <= b_ub,  A_eq x = b_eq,  lo <= x <= hi``.
+    def solve(self, c, A_ub, b_ub, A_eq, b_eq, lo, hi):
+        """``min c x  s.t.  A_ub x <= b_ub,  A_eq x = b_eq,  lo <= x <= hi``, by HiGHS from
+        the last optimal basis when the sizes match.
 
-        ``strength``: ``(muscle columns, active ranges)`` when this is :func:`diagnose`'s
-        LP (the first rows of ``A_ub`` its strength rows, the last column ``s``, the
-        objective ``s``): the previous basis is then tried first.
         Returns ``(status, x)``: status 0 optimal, 2 infeasible, 4 other (as linprog).
         """
         A = np.vstack([A_ub, A_eq])
         rlo = np.concatenate([np.full(A_ub.shape[0], -np.inf), b_eq])
         rhi = np.concatenate([b_ub, b_eq])
-        if strength is not None and self._status is not None and self.shape == A.shape:
-            x = _strength_vertex(A, rlo, rhi, lo, hi, *self._status, *strength)
-            if x is not None:
-                self.reused += 1
-                return 0, x
         nz = A != 0.0
         idx = np.nonzero(nz)[1].astype(np.int32)
         ptr = np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int32)
@@ -136,85 +130,108 @@ def _statuses(basis):
             np.array([int(v) for v in basis.row_status], dtype=np.int8))
 
 
-def _strength_vertex(A, rlo, rhi, lo, hi, cs, rs, mi, a, tol=BASIS_TOL):
-    """The vertex of the basis ``(cs, rs)`` of the strength LP if it is optimal here, else
-    None (also when the basis is not usable: a status other than basic or at a bound, an
-    infinite bound where a variable sits, a singular system).
+def _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi, tol=BASIS_TOL):
+    """The vertex ``(x, s)`` of ``lp``'s last optimal basis on this frame's strength LP if
+    that basis is optimal here, else None (also when it is not usable: another shape, a
+    status other than basic or at a bound, an infinite bound where a variable sits, a
+    singular system).
 
-    Columns ``(x, s)``, objective ``s``; rows ``A`` in ``[rlo, rhi]``: first the strength
-    rows ``x_i - a_i s <= p_i`` of the muscle columns ``mi``, then the others. At the
-    basis, a nonbasic column sits at the bound its status names; a basic muscle whose
-    strength row is tight is ``p_i + a_i s`` (eliminated, so that the system stays small);
-    the other basic columns and ``s`` (if basic) are the unknowns ``u``, fixed by the other
-    tight rows: one square solve ``M u = r``, and ``M^T v = (1, 0, ...)`` for their duals.
-    Optimal when every row and bound holds and every dual and reduced cost has its sign
-    (``<= 0`` for a row at its upper bound; free for an equality; a column's at its bound
-    side), all to ``tol``.
+    The LP (as :func:`diagnose` passes it to HiGHS): columns ``(x, s)``, objective ``s``;
+    rows, in order, the strength rows ``x_i - a_i s <= p_i`` of the muscle columns ``mi``,
+    the polygon rows ``Gp x <= hp``, the equilibrium ``A x = b``; bounds ``lo``, ``hi``. It
+    is read in that structure, without the dense matrix. At the basis, a nonbasic column
+    sits at the bound its status names; a basic muscle whose strength row is tight is
+    ``p_i + a_i s`` (eliminated, so that the system stays small); the other basic columns
+    and ``s`` (if basic) are the unknowns ``u``, fixed by the other tight rows: one square
+    solve ``M u = r``, and ``M^T v = (0, ..., 1)`` for their duals. Optimal when every row
+    and bound holds and every dual and reduced cost has its sign (``<= 0`` for a row at its
+    upper bound; free for an equality; a column's at its bound side), all to ``tol``.
     """
-    nrow, ncol = A.shape
-    n, k = ncol - 1, mi.size
-    if cs.size != ncol or rs.size != nrow or (rs == _NONBASIC).any() or (rs == _ZERO).any() \
-            or (cs == _NONBASIC).any():
+    m, n = A.shape
+    k, P = mi.size, Gp.shape[0]
+    if lp._status is None or lp.shape != (k + P + m, n + 1):
         return None
-    eq = rlo == rhi
-    rm = rs[:k]
+    cs, rs = lp._status
+    if (rs == _NONBASIC).any() or (rs == _ZERO).any() or (cs == _NONBASIC).any():
+        return None
+    rm, rp, re = rs[:k], rs[k:k + P], rs[k + P:]
     cb = cs == _BASIC
-    tb = np.zeros(ncol, bool)                  # basic muscles on their tight strength row
-    tb[mi] = cb[mi] & (rm == _UPPER)
-    unk = np.flatnonzero(cb & ~tb)              # the unknowns (s last if basic)
-    tight = rs != _BASIC
-    tight[:k] &= ~tb[mi]                        # the eliminated rows are not in the system
-    T = np.flatnonzero(tight)
-    if T.size != unk.size:
+    tbm = cb[mi] & (rm == _UPPER)               # basic muscles on their tight strength row
+    tcol = mi[tbm]
+    ux = cb[:n].copy()
+    ux[tcol] = False
+    U = np.flatnonzero(ux)                      # the unknown x (and s, last, if basic)
+    sb = bool(cb[n])
+    Tm = np.flatnonzero((rm == _UPPER) & ~tbm)  # tight strength rows of muscles at their bound
+    Tp = np.flatnonzero(rp == _UPPER)
+    Te = np.flatnonzero(re != _BASIC)
+    nT = Te.size + Tp.size + Tm.size
+    if nT != U.size + sb or (rp == _LOWER).any() or (rm == _LOWER).any():
         return None
     z = np.where(cs == _LOWER, lo, np.where(cs == _UPPER, hi, 0.0))
     z[cb] = 0.0
-    z[mi] = np.where(tb[mi], lo[mi], z[mi])    # x_i = p_i + a_i s (lo of a muscle is p_i)
-    beta = np.zeros(ncol)                       # x = z + beta s + (unit columns of unk) u
-    beta[mi] = np.where(tb[mi], a, 0.0)
-    beta[n] = 1.0 if cb[n] else 0.0
+    z[tcol] = lo[tcol]                          # x_i = p_i + a_i s (lo of a muscle is p_i)
     if not np.isfinite(z).all():
         return None
-    bound = np.where(rs[T] == _LOWER, rlo[T], rhi[T])
-    if not np.isfinite(bound).all():
-        return None
-    AT = A[T]
-    M = AT[:, unk]
-    if cb[n]:                                   # s is an unknown: its column carries beta
-        M[:, -1] = AT @ beta
+    bx = np.zeros(n)                            # x = z + b_x s + (unit columns of U) u
+    bx[tcol] = a[tbm]
+    # the tight rows' x-coefficients R (rows Te of A, Tp of Gp, unit rows of Tm) and s-coefficients
+    R = np.zeros((nT, n))
+    R[:Te.size] = A[Te]
+    R[Te.size:Te.size + Tp.size] = Gp[Tp]
+    R[Te.size + Tp.size + np.arange(Tm.size), mi[Tm]] = 1.0
+    rs_s = np.zeros(nT)
+    rs_s[Te.size + Tp.size:] = -a[Tm]
+    bound = np.concatenate([b[Te], hp[Tp], p[Tm]])
+    M = np.empty((nT, U.size + sb))
+    M[:, :U.size] = R[:, U]
+    if sb:
+        M[:, -1] = R @ bx + rs_s
     try:
-        Minv = np.linalg.inv(M) if unk.size else np.zeros((0, 0))
+        Minv = np.linalg.inv(M) if nT else np.zeros((0, 0))
     except np.linalg.LinAlgError:
         return None
-    u = Minv @ (bound - AT @ z)
+    u = Minv @ (bound - R @ z[:n] - rs_s * z[n])
     x = z.copy()
-    if cb[n]:
-        x[unk[:-1]] = u[:-1]
-        x += beta * u[-1]
+    x[U] = u[:U.size]
+    if sb:
+        x[n] = u[-1]
+        x[:n] += bx * u[-1]
         v = Minv[-1]                            # M^T v = (0, ..., 0, 1): the last row of M^-1
     else:
-        x[unk] = u
-        v = np.zeros(unk.size)                  # the objective s does not move: duals 0
+        v = np.zeros(nT)                        # s does not move: the duals are 0
+    xs, xx = float(x[n]), x[:n]
+    # primal: bounds, equilibrium, polygon rows, strength rows
     sx = 1.0 + np.abs(x)
-    ax = A @ x
-    sa = 1.0 + np.abs(A) @ sx
-    viol = np.concatenate([(lo - x) / sx, (x - hi) / sx, (rlo - ax) / sa, (ax - rhi) / sa])
+    sxx = sx[:n]
+    viol = np.concatenate([(lo - x) / sx, (x - hi) / sx,
+                           np.abs(A @ xx - b) / (1.0 + np.abs(A) @ sxx),
+                           (Gp @ xx - hp) / (1.0 + np.abs(Gp) @ sxx),
+                           (xx[mi] - a * xs - p) / (1.0 + sxx[mi] + a * sx[n])])
     if not viol.max(initial=-np.inf) <= tol:  # (NaN fails too)
         return None
-    y = np.zeros(nrow)                          # the row duals
-    y[T] = v
-    # an eliminated row's dual makes its basic muscle's reduced cost 0: d_i = -(A^T y)_i - y_row
-    y[:k] = np.where(tb[mi], -(AT[:, mi].T @ v), y[:k])
-    c = np.zeros(ncol)
-    c[n] = 1.0
-    d = c - A.T @ y
-    dtol = tol * max(1.0, float(np.abs(y).max(initial=0.0)))
-    col_bad = np.where(lo == hi, 0.0, np.where(cb, np.abs(d), np.where(cs == _LOWER, -d, np.where(cs == _UPPER, d,
-                                                                                               np.abs(d)))))
-    row_bad = np.where(eq | (rs == _BASIC), 0.0, np.where(rs == _LOWER, -y, y))
+    # duals: v on the tight rows; an eliminated row's makes its muscle's reduced cost 0
+    Rv = R.T @ v
+    ye = -Rv[tcol]
+    d = -Rv                                     # reduced costs of x: c_x - (rows' duals)^T A_x
+    d[tcol] += -ye
+    d_s = 1.0 - float(rs_s @ v) + float(a[tbm] @ ye)
+    dall = np.append(d, d_s)
+    dtol = tol * max(1.0, float(np.abs(v).max(initial=0.0)), float(np.abs(ye).max(initial=0.0)))
+    col_bad = np.where(lo == hi, 0.0, np.where(cb, np.abs(dall), np.where(cs == _LOWER, -dall, np.where(
+        cs == _UPPER, dall, np.abs(dall)))))
+    row_bad = np.concatenate([v[Te.size:], ye])  # strength and polygon rows at their upper bound: <= 0
     if not max(col_bad.max(initial=0.0), row_bad.max(initial=0.0)) <= dtol:
         return None
     return x
+
+
+def _strength_rows(mi, a, n):
+    """The strength rows ``x_i - a_i s`` over the columns ``(x, s)``."""
+    M = np.zeros((mi.size, n + 1))
+    M[np.arange(mi.size), mi] = 1.0
+    M[:, n] = -a
+    return M
 
 
 _GROUPS: dict = {}
@@ -261,21 +278,14 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
     a = np.asarray(problem.scale, float)
     # variables (x, s); muscles: x_i - a_i s <= p_i, x_i >= p_i (their lower bound)
     lb, ub = np.array(problem.lb, float), np.array(problem.ub, float)
-    rows, rhs = [], []
-    M = np.zeros((mi.size, n + 1))
-    M[np.arange(mi.size), mi] = 1.0
-    M[:, n] = -a
-    rows.append(M)
-    rhs.append(p)
     polys = []
     for C in problem.cones:
         G, h = cone_to_polygon(np.asarray(C, float), n_facets, inscribed=True)
         polys.append((G, h))
     if problem.G is not None:
         polys.append((np.asarray(problem.G, float), np.asarray(problem.h, float)))
-    for G, h in polys:
-        rows.append(np.hstack([G, np.zeros((G.shape[0], 1))]))
-        rhs.append(h)
+    Gp = np.vstack([G for G, _ in polys]) if polys else np.zeros((0, n))
+    hp = np.concatenate([h for _, h in polys]) if polys else np.zeros(0)
     ub_x = ub.copy()
     ub_x[mi] = np.inf  # the muscles' upper bound is the strength row above
     lo = np.append(lb, 0.0)
@@ -283,7 +293,13 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
     c = np.zeros(n + 1)
     c[n] = 1.0
     A_eq = np.hstack([A, np.zeros((m, 1))])
-    status, xs = lp.solve(c, np.vstack(rows), np.concatenate(rhs), A_eq, b, lo, hi, strength=(mi, a))
+    xs = _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi)
+    if xs is not None:
+        lp.reused += 1
+        status = 0
+    else:
+        rows = np.vstack([_strength_rows(mi, a, n), np.hstack([Gp, np.zeros((Gp.shape[0], 1))])])
+        status, xs = lp.solve(c, rows, np.concatenate([p, hp]), A_eq, b, lo, hi)
     unbalanced: tuple = ()
     if gap_vector is not None:
         g = np.asarray(gap_vector, float)
@@ -300,7 +316,7 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
     # no strength suffices: find the constraint that cannot be met
     limiting = "the equilibrium cannot be met within the bounds of the joint and contact forces"
     if polys:
-        st2, _ = DiagnosisLP().solve(c, rows[0], rhs[0], A_eq, b, lo, hi)
+        st2, _ = DiagnosisLP().solve(c, _strength_rows(mi, a, n), p, A_eq, b, lo, hi)
         if st2 == 0:
             limiting = "the GH force cannot point into the glenoid (stability cone)"
     return Diagnosis(math.inf, unbalanced, {}, limiting)

@@ -136,3 +136,27 @@ def test_warm_started_lp_finds_linprogs_factor_on_consecutive_frames():
     assert max(factors) > 1.0 > min(factors)   # both feasible and infeasible frames were in the run
     # both ways were taken: the previous basis verified on this frame, and HiGHS from it
     assert 0 < lp.reused < len(factors), lp.reused
+
+
+def _chain(b1, b2):
+    """x1 + x2 = b1, x2 + x3 = b2, three muscles of active range 1: for (3, 1) the least
+    strength is s = 2 with x1 at its limit (x3 = 0); for (1, 3) the mirror, x3 at its limit."""
+    return Problem(A_eq=np.array([[1.0, 1.0, 0.0], [0.0, 1.0, 1.0]]), b_eq=np.array([b1, b2]), lb=np.zeros(3),
+                   ub=np.ones(3), muscle_idx=np.arange(3), scale=np.ones(3), passive=np.zeros(3),
+                   eq_names=("e1", "e2"))
+
+
+def test_a_previous_basis_is_used_only_where_it_is_still_optimal():
+    """The strength LP re-uses the last frame's basis only after verifying it on this
+    frame: a basis of (3, 1) is not optimal for (1, 3) (HiGHS solves that frame), the
+    basis of (1, 3) is for the next frame, (1.1, 3): s = 3 - 1.1 there."""
+    from musclefit.diagnose import DiagnosisLP
+
+    lp = DiagnosisLP()
+    groups = {"m1": (0,), "m2": (1,), "m3": (2,)}
+    d1 = diagnose(_chain(3.0, 1.0), groups, lp=lp)
+    assert lp.reused == 0 and d1.strength_factor == pytest.approx(2.0) and set(d1.at_limit) == {"m1"}
+    d2 = diagnose(_chain(1.0, 3.0), groups, lp=lp)
+    assert lp.reused == 0 and d2.strength_factor == pytest.approx(2.0) and set(d2.at_limit) == {"m3"}
+    d3 = diagnose(_chain(1.1, 3.0), groups, lp=lp)
+    assert lp.reused == 1 and d3.strength_factor == pytest.approx(1.9) and set(d3.at_limit) == {"m3"}

@@ -1,0 +1,149 @@
+"""An infeasible frame's two extra steps, side by side: its least-squares gap and its diagnosis.
+
+Usage::
+
+    python benchmarks/bench_gap.py [--trial ABD01] [--rounds 3] [--out DIR]
+
+The frames: a trial (default ABD01) with seed 001's parameters and the passive model
+(``das4_shoulder_barrientos2005``, ``passive=True``), the motion of ``benchmarks/run.py``'s
+half-infeasible target; the infeasible ones are those DAQP's batched solve calls infeasible,
+as ``solve_motion`` hands them to the gap. On those frames, in frame order, alternating
+within each round:
+
+- the gap: :class:`musclefit.optim.gap.GapSolver` (certified bounded least squares,
+  warm-started from the previous frame's bound pattern) against Clarabel's SOCP
+  (:func:`~musclefit.optim.gap.gap_clarabel`, what the front door used before), with the
+  agreement of the two (residual norms, components, the equation of the largest residual);
+- the diagnosis: :func:`musclefit.diagnose.diagnose` with one re-used :class:`DiagnosisLP`
+  (the previous basis verified first) against the same with HiGHS on every frame (its warm
+  start from the previous basis, as before), with whether their notes are identical.
+
+Per-frame medians and means over the frames, the median of ``--rounds`` rounds. Writes
+``<out>/gap_latest.json`` and ``.md`` (default ``benchmarks/results``); numbers are measured,
+never typed in.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+sys.path.insert(0, str(HERE))
+from _bench_common import machine_info, now_utc  # noqa: E402
+
+
+def infeasible_problems(trial: str):
+    import musclefit
+    from musclefit.kinematics import frames_from_motion
+    from musclefit.optim import ProblemBatch
+    from musclefit.optim.backends import daqp_
+    from musclefit.optim.criteria import get_criterion
+    from musclefit.pipeline import _group_index
+    from musclefit.statics import assemble
+
+    model = musclefit.load_model("das4_shoulder_barrientos2005")
+    motion = musclefit.read_motion(REPO / "datasets" / "motion" / "seth2019" / f"{trial}.csv")
+    frames = frames_from_motion(model, motion)[0]
+    asm = assemble(model, frames, passive=True, conoid=True)
+    batch = ProblemBatch.from_assembled(asm, model.pcsa * 1e-4)
+    raw = daqp_.solve_many(batch, get_criterion("activation2"), None, None)
+    idx = np.flatnonzero(np.asarray(raw.status) == "infeasible")
+    return [batch.problem(int(j)) for j in idx], motion.n_frames, _group_index(model), model.evaluator.compiled
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--trial", default="ABD01")
+    ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--out", default=str(HERE / "results"))
+    a = ap.parse_args(argv)
+    from musclefit.diagnose import DiagnosisLP, diagnose
+    from musclefit.optim.gap import GapSolver, gap_clarabel
+
+    t_start = time.perf_counter()
+    probs, n_frames, groups, compiled = infeasible_problems(a.trial)
+    print(f"[gap] {a.trial}: {len(probs)} infeasible of {n_frames} frames", flush=True)
+    rounds = []
+    agree = None
+    for rnd in range(a.rounds):
+        gs = GapSolver()
+        t_new, t_cla, t_dnew, t_dold = [], [], [], []
+        lp_new, lp_old = DiagnosisLP(), DiagnosisLP()
+        same_notes = 0
+        nrm, comp, argmax_same = [], [], 0
+        for p in probs:
+            t0 = time.perf_counter()
+            g, _, _ = gs(p)
+            t1 = time.perf_counter()
+            gc = gap_clarabel(p)[0]
+            t2 = time.perf_counter()
+            t_new.append(t1 - t0)
+            t_cla.append(t2 - t1)
+            nrm.append((np.linalg.norm(g) - np.linalg.norm(gc)) / np.linalg.norm(gc))
+            comp.append(float(np.abs(g - gc).max() / np.abs(gc).max()))
+            argmax_same += int(np.argmax(np.abs(g)) == np.argmax(np.abs(gc)))
+            t0 = time.perf_counter()
+            d1 = diagnose(p, groups, g, lp=lp_new)
+            t1 = time.perf_counter()
+            lp_old._status = None            # HiGHS on every frame (from the previous basis)
+            d2 = diagnose(p, groups, g, lp=lp_old)
+            t2 = time.perf_counter()
+            t_dnew.append(t1 - t0)
+            t_dold.append(t2 - t1)
+            same_notes += int(d1.note() == d2.note())
+        med, mean = (lambda v: 1e3 * float(np.median(v))), (lambda v: 1e3 * float(np.mean(v)))
+        rounds.append(dict(gap_new_med=med(t_new), gap_new_mean=mean(t_new), gap_clarabel_med=med(t_cla),
+                           gap_clarabel_mean=mean(t_cla), diag_new_med=med(t_dnew), diag_new_mean=mean(t_dnew),
+                           diag_highs_med=med(t_dold), diag_highs_mean=mean(t_dold)))
+        agree = dict(counts=gs.counts, basis_reused=lp_new.reused, same_notes=same_notes,
+                     norm_rel_diff_min=float(min(nrm)), norm_rel_diff_max=float(max(nrm)),
+                     component_rel_diff_max=float(max(comp)), argmax_same=argmax_same)
+        print(f"[gap] round {rnd + 1}/{a.rounds}: {rounds[-1]}", flush=True)
+    summary = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
+    res = dict(generated=now_utc(), machine=machine_info(), trial=a.trial, frames=n_frames, infeasible=len(probs),
+               compiled_geometry=compiled, rounds=rounds, summary=summary, agreement=agree,
+               wall_s=time.perf_counter() - t_start)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "gap_latest.json").write_text(json.dumps(res, indent=1))
+    text = render(res)
+    (out / "gap_latest.md").write_text(text)
+    print(text, end="")
+    return 0
+
+
+def render(res: dict) -> str:
+    s, ag, info = res["summary"], res["agreement"], res["machine"]
+    counts = ", ".join(f"{v} {k}" for k, v in ag["counts"].items() if v)
+    L = [f"# An infeasible frame's gap and diagnosis, side by side ({res['trial']}, seed 001's parameters + passive)",
+         "",
+         f"Run {res['generated']} on {info.get('cpu', '?')} ({info.get('cpus_available', '?')} CPUs, shared), Python "
+         f"{info.get('python', '?')}. {res['infeasible']} of {res['frames']} frames infeasible (DAQP's batched "
+         f"solve), each solved both ways in turn, in frame order; per-frame medians and means over the frames, the "
+         f"median of {len(res['rounds'])} rounds. Total wall time {res['wall_s']:.0f} s. Generated by "
+         f"`python benchmarks/bench_gap.py`; numbers are measured, never typed in.", "",
+         "| step | this version: median / mean ms | before: median / mean ms | ratio of means |",
+         "| --- | --- | --- | --- |",
+         f"| least-squares gap: certified BVLS (before: Clarabel's SOCP) | {s['gap_new_med']:.3f} / "
+         f"{s['gap_new_mean']:.3f} | {s['gap_clarabel_med']:.3f} / {s['gap_clarabel_mean']:.3f} | "
+         f"{s['gap_clarabel_mean'] / s['gap_new_mean']:.1f}x |",
+         f"| diagnosis: previous basis verified first (before: HiGHS every frame) | {s['diag_new_med']:.3f} / "
+         f"{s['diag_new_mean']:.3f} | {s['diag_highs_med']:.3f} / {s['diag_highs_mean']:.3f} | "
+         f"{s['diag_highs_mean'] / s['diag_new_mean']:.2f}x |", "",
+         f"Agreement (last round): the gap answered by {counts}; its residual norm minus Clarabel's, relative: "
+         f"{ag['norm_rel_diff_min']:.2e} to {ag['norm_rel_diff_max']:.2e} (negative: lower than Clarabel's); largest "
+         f"component difference {ag['component_rel_diff_max']:.2e} of the largest residual; the same equation of "
+         f"the largest residual on {ag['argmax_same']} of {res['infeasible']} frames. Diagnosis: the previous basis "
+         f"verified on {ag['basis_reused']} frames; the same note on {ag['same_notes']} of {res['infeasible']}."]
+    return "\n".join(L) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
