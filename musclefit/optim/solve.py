@@ -239,7 +239,8 @@ class Solver:
                                    "for (sizes, muscle_idx, finite-bound pattern, G rows, cones or "
                                    "reserves); build a new Solver or use musclefit.optim.solve")
         t0 = time.perf_counter()
-        std = standard_form(problem, self.crit)
+        # (a claim needs no standard form unless it falls back: 70 us an infeasible frame)
+        std = standard_form(problem, self.crit) if claim is None else None
         build = 0.0
         comp = self._primary
         raw = self._run(comp, std, warm) if claim is None else claim
@@ -259,6 +260,8 @@ class Solver:
                                gap_method=method, gap_x=xls)
         if raw.status == "failed" and self.fallback_name is not None:
             first = f"{comp.name} failed ({raw.raw_status})"
+            if std is None:
+                std = standard_form(problem, self.crit)
             fresh = self._fallback is None
             comp = self._get_fallback(std)
             if fresh:
@@ -294,7 +297,7 @@ class Solver:
         if gapinfo is not None:
             gap = gapinfo["gap"]
             extras.update(gapinfo)
-        if std.cones and REGISTRY[name].cone == "polygon":
+        if (problem.cones if std is None else std.cones) and REGISTRY[name].cone == "polygon":
             nf = int(self.options.get("n_facets", 32)) if name == self.backend_name else 32
             extras["cone_approximation"] = (f"inscribed {nf}-gon: at most "
                                             f"{1 - np.cos(np.pi / nf):.2%} of the cone radius lost")
