@@ -14,6 +14,8 @@ taken:
 1. **Bounded-variable least squares** (:func:`bvls`, Stark and Parker's active-set method)
    over the bounds alone, started from the bound pattern of the previous frame's gap
    (consecutive infeasible frames are close: most need one small least-squares solve).
+   Its least squares are numpy's (``lstsq``): LAPACK's ``dgelsy`` through scipy is 1.5x
+   faster a call, but importing ``scipy.linalg`` costs 0.2-0.4 s of a process's run.
 2. If its point is outside the GH cone (or breaks ``G x <= h``), the point is **moved
    within the optimal face** of the bounds-only problem, along the null space of the
    columns that may move, into the cone's inscribed polygon (:func:`into_face`: one small
@@ -57,28 +59,6 @@ _FREE_TOL = 1e-9
 _RN_FLOOR = 1e-6
 
 _AT_LOWER, _FREE, _AT_UPPER = -1, 0, 1
-_GELSY = {}
-
-
-def _lstsq(A, b):
-    """The least-norm least-squares solution of ``A z = b``: LAPACK's dgelsy (complete
-    orthogonal factorisation, rank to 1e-12), straight (numpy's lstsq costs 3x in its
-    wrappers at 18 x 30: 150 against 54 us measured)."""
-    m, n = A.shape
-    f = _GELSY.get((m, n))
-    if f is None:
-        from scipy.linalg import lapack
-
-        gelsy, gelsy_lwork = lapack.get_lapack_funcs(("gelsy", "gelsy_lwork"), (A,))
-        f = _GELSY[(m, n)] = (gelsy, int(gelsy_lwork(m, n, 1, 1e-12)[0]))
-    rhs = np.zeros((max(m, n), 1))
-    rhs[:m, 0] = b
-    _, z, _, _, info = f[0](A, rhs, np.zeros(n, np.int32), cond=1e-12, lwork=f[1])
-    if info != 0:
-        return np.linalg.lstsq(A, b, rcond=None)[0]
-    return z[:n, 0]
-
-
 def _cosines(scale, r, g, atl, atu, fixed):
     """Per variable: the wrong-signed part of its gradient over ``||A_i|| ||r||``
     (``scale``: ``(||A_i||, floor of ||r||)`` from :func:`_scale`)."""
@@ -115,7 +95,7 @@ def bvls(A, b, lb, ub, start=None, max_iter=None):
         if F.size == 0:
             break
         xa = np.where(on != _FREE, x, 0.0)
-        z = _lstsq(A[:, F], b - A @ xa)
+        z = np.linalg.lstsq(A[:, F], b - A @ xa, rcond=None)[0]
         solves += 1
         lo_v, hi_v = z < lb[F], z > ub[F]
         ok = ~(lo_v | hi_v)
@@ -143,7 +123,7 @@ def bvls(A, b, lb, ub, start=None, max_iter=None):
             F = np.flatnonzero(on == _FREE)
             xF = x[F]
             xa = np.where(on != _FREE, x, 0.0)
-            z = _lstsq(A[:, F], b - A @ xa)
+            z = np.linalg.lstsq(A[:, F], b - A @ xa, rcond=None)[0]
             solves += 1
             lbF, ubF = lb[F], ub[F]
             lv = np.flatnonzero(z < lbF)
