@@ -156,3 +156,37 @@ def test_real_infeasible_frames_match_clarabels_socp():
         np.testing.assert_allclose(g, gc, atol=1e-3 * np.abs(gc).max())
         assert certify(p, x) is not None
     assert n_inf >= 5, n_inf
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), m=st.integers(1, 8), n=st.integers(1, 14), dup=st.booleans(),
+       zero=st.booleans())
+def test_bvls_on_rank_deficient_boxes_matches_scipy(seed, m, n, dup, zero):
+    """Duplicated and zero columns (the least-squares point is not unique, the free columns
+    rank-deficient): the same residual norm as scipy's BVLS, and a point the certificate
+    accepts (or, where it cannot, no claim that it does)."""
+    from scipy.optimize import lsq_linear
+
+    A, b, lb, ub = _random_box(seed, m, n)
+    if dup and n > 1:
+        A[:, -1] = A[:, 0]
+    if zero:
+        A[:, n // 2] = 0.0
+    x, r, on, solves, ok = bvls(A, b, lb, ub)
+    fx = lb == ub
+    if (~fx).any():
+        ref = lsq_linear(A[:, ~fx], b - A[:, fx] @ lb[fx], bounds=(lb[~fx], ub[~fx]), method="bvls", tol=1e-14)
+        rref = A[:, ~fx] @ ref.x + A[:, fx] @ lb[fx] - b
+    else:
+        rref = A @ lb - b
+    assert np.all(x >= lb) and np.all(x <= ub)
+    np.testing.assert_allclose(r, A @ x - b, atol=1e-12 * (1 + np.abs(b).max()))
+    # never worse than scipy's; never better than the optimum by more than rounding
+    assert np.linalg.norm(r) <= np.linalg.norm(rref) * (1 + 1e-9) + 1e-9
+    assert np.linalg.norm(r) >= np.linalg.norm(rref) * (1 - 1e-6) - 1e-9
+    if ok:
+        assert certify(_problem(A, b, lb, ub), x) is not None
