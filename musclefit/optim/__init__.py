@@ -71,7 +71,9 @@ cores): the ``daqp`` fast path takes 0.27 ms cold / 0.21 ms warm per frame throu
 ``Solver.solve(check=False)`` (bare DAQP 0.09 / 0.035 ms); Clarabel 4 ms, OSQP 14-18
 ms, IPOPT 20 (warm) - 55 (cold) ms. ``check()`` adds ~0.06-0.1 ms. On the DAS4 shoulder
 (114 variables, 103 muscles, 60-frame abduction with 2 kg, warm): 0.37 ms per feasible
-frame; an infeasible frame costs 4-9 ms more, for its least-squares gap (a Clarabel SOCP).
+frame. An infeasible frame costs more for its least-squares gap (:mod:`musclefit.optim.gap`:
+a certified bounded least squares, 0.44 ms median on ABD01 with seed 001's parameters,
+``benchmarks/bench_gap.py``; 4 ms where Clarabel's SOCP is needed).
 
 Example
 -------

@@ -30,11 +30,12 @@ taken:
    answer, which then says so in its method.
 
 Measured on ABD01 with seed 001's parameters and ``--passive`` (585 infeasible frames,
-the captured problems replayed in one process): steps 1-3 answered every frame, 433 by
-the least squares alone and 152 after the move into the cone; 0.29 ms a frame (median),
-0.44 ms (mean), against 4.0 ms for Clarabel's SOCP. Its residual norm was at or below
-Clarabel's on every frame (by up to 1.2e-7 relative: the interior point stops short),
-its components within 6e-5 relative of Clarabel's.
+``benchmarks/bench_gap.py``, each way over all the frames in turn, in one process): steps
+1-3 answered every frame, 433 by the least squares alone and 152 after the move into the
+cone; 0.44 ms a frame (median; mean 0.69 ms) against 3.95 ms (mean 4.1 ms) for Clarabel's
+SOCP. Its residual norm was at or below Clarabel's on every frame (by up to 1.2e-7
+relative: the interior point stops short), its components within 6e-5 of the largest
+residual, the equation of the largest residual the same on all 585.
 """
 from __future__ import annotations
 
