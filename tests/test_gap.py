@@ -190,3 +190,27 @@ def test_bvls_on_rank_deficient_boxes_matches_scipy(seed, m, n, dup, zero):
     assert np.linalg.norm(r) >= np.linalg.norm(rref) * (1 - 1e-6) - 1e-9
     if ok:
         assert certify(_problem(A, b, lb, ub), x) is not None
+
+
+def test_an_active_set_that_did_not_settle_is_not_taken(monkeypatch):
+    """If BVLS stops before its optimum (its iteration limit), its point fails the
+    certificate and is not reported: Clarabel answers, or without it scipy's BVLS over the
+    bounds (and the method says which)."""
+    import musclefit.optim.gap as gap
+
+    p = _face_problem()
+    true, *_ = GapSolver()(p)
+
+    def stuck(A, b, lb, ub, start=None, max_iter=None):
+        x = np.clip(np.zeros(A.shape[1]), lb, ub)          # a feasible point, far from optimal
+        return x, A @ x - b, np.zeros(A.shape[1], np.int8), 1, False
+
+    monkeypatch.setattr(gap, "bvls", stuck)
+    g, x, method = gap.GapSolver()(p)
+    assert "clarabel" in method
+    # (Clarabel's interior point leaves 6e-4 on eq0 here: the norm and the equation agree)
+    assert np.linalg.norm(g) == pytest.approx(np.linalg.norm(true), rel=1e-6)
+    assert np.argmax(np.abs(g)) == np.argmax(np.abs(true)) == 2
+    g, x, method = gap.GapSolver()(p, clarabel_ok=False)
+    assert method == BY_BOUNDS_ONLY
+    np.testing.assert_allclose(np.linalg.norm(g), 4.0, rtol=1e-6)   # eq2 alone: the cone is not met
