@@ -76,28 +76,21 @@ def main(argv=None) -> int:
     for rnd in range(a.rounds):
         gs = GapSolver()
 
-        def run_new():
+        def timed(fn):
+            """fn(p)[0] of every frame, and its time."""
             out, ts = [], []
             for p in probs:
                 t0 = clock()
-                out.append(gs(p)[0])
-                ts.append(clock() - t0)
-            return out, ts
-
-        def run_clarabel():
-            out, ts = [], []
-            for p in probs:
-                t0 = clock()
-                out.append(gap_clarabel(p)[0])
+                out.append(fn(p)[0])
                 ts.append(clock() - t0)
             return out, ts
 
         # each way over all the frames in turn (the order swapped every round), so that
         # neither runs in the other's wake
         if rnd % 2 == 0:
-            (g_new, t_new), (g_cla, t_cla) = run_new(), run_clarabel()
+            (g_new, t_new), (g_cla, t_cla) = timed(gs), timed(gap_clarabel)
         else:
-            (g_cla, t_cla), (g_new, t_new) = run_clarabel(), run_new()
+            (g_cla, t_cla), (g_new, t_new) = timed(gap_clarabel), timed(gs)
         lp_new, lp_old = DiagnosisLP(), DiagnosisLP()
 
         def run_diag(lp, verify):
