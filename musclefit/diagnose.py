@@ -135,7 +135,7 @@ def _statuses(basis):
 
 def _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi, tol=BASIS_TOL):
     """The vertex ``(x, s)`` of ``lp``'s last optimal basis on this frame's strength LP if
-    that basis is optimal here, else None (also when it is not usable: another shape, a
+    that basis is optimal here (counted in ``lp.reused``), else None (also when it is not usable: another shape, a
     status other than basic or at a bound, an infinite bound where a variable sits, a
     singular system).
 
@@ -226,6 +226,7 @@ def _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi, tol=BASIS_TOL):
     row_bad = np.concatenate([v[Te.size:], ye])  # strength and polygon rows at their upper bound: <= 0
     if not max(col_bad.max(initial=0.0), row_bad.max(initial=0.0)) <= dtol:
         return None
+    lp.reused += 1
     return x
 
 
@@ -293,14 +294,12 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
     ub_x[mi] = np.inf  # the muscles' upper bound is the strength row above
     lo = np.append(lb, 0.0)
     hi = np.append(ub_x, np.inf)
-    c = np.zeros(n + 1)
-    c[n] = 1.0
-    A_eq = np.hstack([A, np.zeros((m, 1))])
     xs = _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi)
-    if xs is not None:
-        lp.reused += 1
-        status = 0
-    else:
+    status = 0
+    if xs is None:                   # the last basis is not optimal here: HiGHS, the LP whole
+        c = np.zeros(n + 1)
+        c[n] = 1.0
+        A_eq = np.hstack([A, np.zeros((m, 1))])
         rows = np.vstack([_strength_rows(mi, a, n), np.hstack([Gp, np.zeros((Gp.shape[0], 1))])])
         status, xs = lp.solve(c, rows, np.concatenate([p, hp]), A_eq, b, lo, hi)
     unbalanced: tuple = ()
@@ -316,7 +315,7 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
         cnt = np.bincount(gid, weights=at[flat].astype(float), minlength=len(names)) if flat.size else np.zeros(0)
         at_limit = {names[g]: (int(cnt[g]), int(sizes[g])) for g in np.flatnonzero(cnt > 0)}
         return Diagnosis(s, unbalanced, at_limit)
-    # no strength suffices: find the constraint that cannot be met
+    # no strength suffices (HiGHS said so: c, A_eq are set): find the constraint that cannot be met
     limiting = "the equilibrium cannot be met within the bounds of the joint and contact forces"
     if polys:
         st2, _ = DiagnosisLP().solve(c, _strength_rows(mi, a, n), p, A_eq, b, lo, hi)

@@ -60,6 +60,8 @@ _FREE_TOL = 1e-9
 _RN_FLOOR = 1e-6
 
 _AT_LOWER, _FREE, _AT_UPPER = -1, 0, 1
+
+
 def _cosines(scale, r, g, atl, atu, fixed):
     """Per variable: the wrong-signed part of its gradient over ``||A_i|| ||r||``
     (``scale``: ``(||A_i||, floor of ||r||)`` from :func:`_scale`)."""
@@ -73,6 +75,12 @@ def _cosines(scale, r, g, atl, atu, fixed):
 def _scale(A, b):
     colnorm = np.sqrt((A * A).sum(axis=0))
     return np.maximum(colnorm, 1e-300), _RN_FLOOR * (1.0 + float(np.abs(b).max(initial=0.0)))
+
+
+def _free_lstsq(A, b, x, on):
+    """The free variables ``F`` and their least squares with the others at their values."""
+    F = np.flatnonzero(on == _FREE)
+    return F, np.linalg.lstsq(A[:, F], b - A @ np.where(on != _FREE, x, 0.0), rcond=None)[0]
 
 
 def bvls(A, b, lb, ub, start=None, max_iter=None):
@@ -91,12 +99,8 @@ def bvls(A, b, lb, ub, start=None, max_iter=None):
     x = np.where(on == _AT_LOWER, lb, np.where(on == _AT_UPPER, ub, 0.0))
     solves = 0
     # start: the least squares on the free variables; those out of bounds go to them
-    while True:
-        F = np.flatnonzero(on == _FREE)
-        if F.size == 0:
-            break
-        xa = np.where(on != _FREE, x, 0.0)
-        z = np.linalg.lstsq(A[:, F], b - A @ xa, rcond=None)[0]
+    while (on == _FREE).any():
+        F, z = _free_lstsq(A, b, x, on)
         solves += 1
         lo_v, hi_v = z < lb[F], z > ub[F]
         ok = ~(lo_v | hi_v)
@@ -121,10 +125,8 @@ def bvls(A, b, lb, ub, start=None, max_iter=None):
             return x, r, on, solves, True
         on[j] = _FREE
         while True:                      # Stark-Parker loop B: keep the free set feasible
-            F = np.flatnonzero(on == _FREE)
+            F, z = _free_lstsq(A, b, x, on)
             xF = x[F]
-            xa = np.where(on != _FREE, x, 0.0)
-            z = np.linalg.lstsq(A[:, F], b - A @ xa, rcond=None)[0]
             solves += 1
             lbF, ubF = lb[F], ub[F]
             lv = np.flatnonzero(z < lbF)
@@ -175,7 +177,7 @@ def into_face(problem, x, r, n_facets: int = 32):
     (DAQP). The residual is unchanged. None if there is no such point."""
     import daqp
 
-    from musclefit.optim.problem import cone_to_polygon
+    from musclefit.optim.backends import polygon_rows
 
     A, lb, ub = problem.A_eq, problem.lb, problem.ub
     g = A.T @ r
@@ -190,16 +192,10 @@ def into_face(problem, x, r, n_facets: int = 32):
     d = N.shape[1]
     if d == 0:
         return None
-    rows, hi, lo = [N], [ub[F] - x[F]], [lb[F] - x[F]]
-    polys = [cone_to_polygon(np.asarray(C, float), n_facets, inscribed=True) for C in problem.cones]
-    if problem.G is not None:
-        polys.append((problem.G, problem.h))
-    for G, h in polys:
-        rows.append(G[:, F] @ N)
-        hi.append(h - G @ x)
-        lo.append(np.full(G.shape[0], -np.inf))
-    M = np.vstack(rows)
-    bu, bl = np.concatenate(hi), np.concatenate(lo)
+    G, h = polygon_rows(problem, n_facets)   # G x <= h and the cones' inscribed polygons
+    M = np.vstack([N, G[:, F] @ N])
+    bu = np.concatenate([ub[F] - x[F], h - G @ x])
+    bl = np.concatenate([lb[F] - x[F], np.full(G.shape[0], -np.inf)])
     w, _, flag, _ = daqp.solve(np.eye(d), np.zeros(d), M, bu, bl, np.zeros(bu.size, dtype=np.int32))
     if flag != 1:
         return None
@@ -293,17 +289,14 @@ class GapSolver:
     def __call__(self, problem, clarabel_ok: bool = True):
         """``(gap_vector, x, method)`` of ``problem``."""
         A, b, lb, ub = problem.A_eq, problem.b_eq, problem.lb, problem.ub
-        x, _, on, _, converged = bvls(A, b, lb, ub, self.start)
-        if converged:
-            self.start = on
-        else:
-            self.start = None
+        x, r_ls, on, _, converged = bvls(A, b, lb, ub, self.start)
+        self.start = on if converged else None
         r = certify(problem, x)
         if r is not None:
             self.counts[BY_BVLS] += 1
             return r, x, BY_BVLS
         if converged and (problem.cones or problem.G is not None):
-            x2 = into_face(problem, x, A @ x - b, self.n_facets)
+            x2 = into_face(problem, x, r_ls, self.n_facets)
             r = certify(problem, x2) if x2 is not None else None
             if r is not None:
                 self.counts[BY_FACE] += 1
