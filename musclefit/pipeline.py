@@ -295,6 +295,10 @@ class RowBuilder:
         self.blocks = reaction_blocks(make_layout(model, conoid))
         self.passive = passive
         self.groups = list(_group_index(model).values())
+        # group membership (groups x elements): the passive force of each group is one product
+        self._members = np.zeros((len(self.groups), len(model.element_names)))
+        for g, idx in enumerate(self.groups):
+            self._members[g, list(idx)] = 1.0
         self._pending: list = []
         self.ik_columns: dict = {}
         self.ik_notes = None
@@ -346,9 +350,9 @@ class RowBuilder:
                     v[j, B["reserve"]] = r.reserves
         if self.passive:
             p0 = B["passive"].start
-            for j, r in enumerate(rs):
-                if r.passive_forces is not None and r.tensions is not None:
-                    v[j, p0:p0 + len(self.groups)] = [float(np.sum(r.passive_forces[list(g)])) for g in self.groups]
+            sel = [j for j, r in enumerate(rs) if r.passive_forces is not None and r.tensions is not None]
+            if sel:
+                v[sel, p0:p0 + len(self.groups)] = np.stack([rs[j].passive_forces for j in sel]) @ self._members.T
         time_ = self.kin.frames.time
         flags = self.kin.flags[idx]
         parts = [flags, [r.note for r in rs]]

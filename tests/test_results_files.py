@@ -274,3 +274,24 @@ def test_results_carry_the_girdle_and_rebuild_the_posture(model):
     assert not np.allclose(rh["scapula.x"], t["scapula.x"])  # the rhythm's own girdle is recorded
     with pytest.raises(MusclefitError, match="no clavicle.y"):
         rotations_from_results(model, t.drop(columns=["clavicle.y"]))
+
+
+def test_the_passive_columns_are_each_groups_passive_force(unsolved_results):
+    """``passive.<group>``: the sum of the group's elements' passive forces, on every solved
+    frame (and empty on the unsolved ones)."""
+    import musclefit
+
+    model = musclefit.load_model("das4_shoulder_barrientos2005")
+    t = unsolved_results.table
+    index = {e: i for i, e in enumerate(model.element_names)}
+    n = 0
+    for i, fr in enumerate(unsolved_results.frame_results):
+        for g, els in model.groups.items():
+            want = float(np.sum(fr.passive_forces[[index[e] for e in els]])) if fr.tensions is not None else np.nan
+            got = t[f"passive.{g}"].iloc[i]
+            if np.isnan(want):
+                assert np.isnan(got)
+            else:
+                assert got == pytest.approx(want, rel=1e-12, abs=1e-12)
+                n += want > 0
+    assert n > 0

@@ -23,6 +23,7 @@ at full activation, so reserves carry only what the muscles cannot.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Mapping, Sequence
@@ -513,8 +514,17 @@ def cone_to_polygon(C: np.ndarray, n_facets: int = 32, inscribed: bool = True):
         raise ProblemError(f"cone_to_polygon: C has shape {C.shape}; expected (3, n)")
     if int(n_facets) < 3:
         raise ProblemError(f"cone_to_polygon: n_facets = {n_facets}; need at least 3")
-    N = int(n_facets)
+    ca, sa, rho = _facets(int(n_facets), bool(inscribed))
+    G = ca * C[1] + sa * C[2] - rho * C[0]
+    return G, np.zeros(ca.shape[0])
+
+
+@functools.lru_cache(maxsize=8)
+def _facets(N: int, inscribed: bool):
+    """``(cos alpha_k, sin alpha_k)`` as columns and ``rho`` of :func:`cone_to_polygon`
+    (read-only; computed once per ``N``: a diagnosed frame asks for them every time)."""
     a = 2.0 * np.pi * np.arange(N) / N
-    rho = math.cos(math.pi / N) if inscribed else 1.0
-    G = np.cos(a)[:, None] * C[1] + np.sin(a)[:, None] * C[2] - rho * C[0]
-    return G, np.zeros(N)
+    ca, sa = np.cos(a)[:, None], np.sin(a)[:, None]
+    ca.setflags(write=False)
+    sa.setflags(write=False)
+    return ca, sa, (math.cos(math.pi / N) if inscribed else 1.0)

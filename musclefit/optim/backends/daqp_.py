@@ -114,6 +114,69 @@ SQP_MAXIT = 60
 SQP_AMIN = 1e-4
 
 
+#: A frame is proven infeasible by a Farkas multiplier when its bound (below) exceeds
+#: this fraction of the bound's scale, plus the box violation DAQP's primal tolerance allows.
+FARKAS_TOL = 1e-9
+
+
+def farkas_bound(lam, R, rl, ru, lo, hi):
+    """How far the multiplier ``lam`` proves ``rl <= R z <= ru`` unsolvable within the box
+    ``lo <= z <= hi``: ``(L, scale, sum |R^T lam|)``, infeasible if ``L > 0``.
+
+    For a feasible ``z``, ``(R^T lam)^T z = lam^T (R z) <= sum_{lam_j > 0} lam_j ru_j +
+    sum_{lam_j < 0} lam_j rl_j`` (an equality row, ``rl = ru``, takes either sign), while
+    the box gives ``(R^T lam)^T z >= sum_i min(c_i lo_i, c_i hi_i)``, ``c = R^T lam``.
+    ``L`` is the second minus the first: if it is positive no ``z`` is feasible, whatever
+    ``lam`` is. Here the rows are the reduced problem's (the equations the reactions leave
+    to the muscles, the reaction bounds, the GH polygon) and the box the muscles' bounds,
+    so ``L > 0`` proves the frame infeasible. An infinite bound met by a coefficient of the
+    wrong sign gives ``L = -inf``.
+    """
+    c = R.T @ lam
+    with np.errstate(invalid="ignore"):
+        low = np.where(c == 0.0, 0.0, np.minimum(c * lo, c * hi))
+        up = np.where(lam > 0.0, lam * ru, np.where(lam < 0.0, lam * rl, 0.0))
+    ac = np.abs(c)
+    sc = float(ac @ np.maximum(np.abs(lo), np.abs(hi))) + float(np.abs(up).sum())
+    return float(low.sum()) - float(up.sum()), sc, float(ac.sum())
+
+
+def farkas_proves(lam, R, rl, ru, lo, hi, primal_tol):
+    """Whether ``lam`` proves the frame infeasible (:func:`farkas_bound` positive), with a
+    margin for rounding (:data:`FARKAS_TOL`) and for a box violation of ``primal_tol``, so
+    that DAQP could not have called the frame feasible either."""
+    L, sc, c1 = farkas_bound(lam, R, rl, ru, lo, hi)
+    return math.isfinite(L) and math.isfinite(sc) and L > FARKAS_TOL * sc + primal_tol * c1
+
+
+def farkas_multiplier(R, rl, ru, lo, hi, start=None):
+    """A Farkas multiplier of ``rl <= R z <= ru`` within the box, from the least squares
+    ``min ||R z - w||`` over ``z`` in the box and ``w`` in ``[rl, ru]`` (BVLS,
+    ``musclefit.optim.gap.bvls``, started from ``start``): its residual ``R z* - w*`` is a
+    multiplier whose bound is ``||R z* - w*||^2`` (the least squares' optimality
+    conditions), cleaned of the rounding that meets an infinite bound. Returns
+    ``(lam or None if it does not prove the frame infeasible, the BVLS pattern)``."""
+    from musclefit.optim.gap import bvls
+
+    nr, k = R.shape
+    M = np.hstack([R, -np.eye(nr)])
+    _, r, on, _, converged = bvls(M, np.zeros(nr), np.concatenate([lo, rl]), np.concatenate([hi, ru]), start)
+    if not converged:
+        return None, None
+    lam = np.where((r > 0.0) & ~np.isfinite(ru) | (r < 0.0) & ~np.isfinite(rl), 0.0, r)
+    return (lam if farkas_proves(lam, R, rl, ru, lo, hi, 0.0) else None), on
+
+
+def _multiplier(Q2T, R, rl, ru, lo, hi, start):
+    """:func:`farkas_multiplier` of a frame, its equations' part in the equations' space
+    (``Q_2`` changes from frame to frame): ``((r, the other rows' multipliers) or None, pattern)``."""
+    lam, on = farkas_multiplier(R, rl, ru, lo, hi, start)
+    if lam is None:
+        return None, on
+    q = Q2T.shape[0]
+    return (Q2T.T @ lam[:q], lam[q:]), on
+
+
 def _sense_of(lam, sense0):
     """DAQP sense flags of the active set ``lam`` (1 upper, 3 lower), equalities from sense0."""
     a = np.where(lam > 0.0, _ACTIVE, np.where(lam < 0.0, _ACTIVE | _LOWER, 0)).astype(np.int32)
@@ -476,6 +539,7 @@ class DaqpCompiled:
         opts = dict(DEFAULTS)
         opts.update(options or {})
         self.red = red = Reduced(std, int(opts.pop("n_facets", 32)))
+        opts.pop("farkas", None)                         # (the batched path's)
         self.criterion = criterion
         self.highs = self.lp = None
         if std.two_stage:
@@ -623,10 +687,20 @@ def solve_many(batch, crit, options=None, warm=None):
     basis, then the QP with the caps ``z_i <= c_i (f_i + t_b) / e_i``; an LP that is not
     optimal hands the frame back (``"stage1: ..."``). ``extras["t_star"]`` as per frame.
 
+    Infeasible frames: after a frame DAQP (or the LP stage) found infeasible, its Farkas
+    multiplier (:func:`farkas_multiplier`, a small bounded least squares on the reduced
+    rows) is tried on the next frames first (:func:`farkas_bound`, one product with the
+    rows); a frame it proves infeasible is not given to DAQP, whose infeasibility
+    detection starts cold and took about 70 iterations (0.4 ms) a frame. Both ways end in
+    the same status, and the front door confirms every infeasible frame by its gap as
+    before. Measured on ABD01 with seed 001's parameters and ``--passive``: 575 of 585
+    infeasible frames proven so, DAQP run on the other 10 (and on the 8 frames where a
+    multiplier of an earlier frame no longer held). Option ``farkas=False`` turns it off.
+
     Declines (returns None) for muscles not first in ``x``, a cone on muscle variables or
     more reactions than equations. Rank-deficient reaction columns and
     non-optimal DAQP exits are handed back (``raw_status`` says why). Options: ``n_facets``
-    (default 32) and DAQP settings.
+    (default 32), ``farkas`` (default True) and DAQP settings.
     """
     cubic = crit.kind == CONE and crit.power == 3
     two = crit.kind == LP_QP
@@ -644,6 +718,8 @@ def solve_many(batch, crit, options=None, warm=None):
     opts = dict(DEFAULTS)
     opts.update(options or {})
     n_facets = int(opts.pop("n_facets", 32))
+    prove = bool(opts.pop("farkas", True))
+    ptol = float(opts.get("primal_tol", DEFAULTS["primal_tol"]))
     scale, passive = batch.scale, batch.passive
     nE = n - k
     neq = m - nE
@@ -689,6 +765,10 @@ def solve_many(batch, crit, options=None, warm=None):
     rank_ok = np.zeros(N, dtype=bool)
     sense = sense0
     a_prev = None                                        # the cubed criterion's last activations (z units)
+    # the Farkas multiplier of the last infeasible frame (in the equations' space, so that it
+    # carries over to the next frame's reduction) and the pattern of its least squares
+    cert, cert_on = None, None
+    proven = []
     loop = 0.0
     for s0 in range(0, N, B):
         s1 = min(s0 + B, N)
@@ -745,6 +825,15 @@ def solve_many(batch, crit, options=None, warm=None):
             if not ok[i]:
                 continue
             t2 = clock()
+            if prove:
+                fr = (rb[i], lb_[i, k:], ub_[i, k:], lb_[i, :k], ub_[i, :k])
+                if cert is not None and farkas_proves(np.concatenate([Q2T[i] @ cert[0], cert[1]]), *fr, ptol):
+                    # infeasible, proven by the last infeasible frame's multiplier: DAQP is not run
+                    # (its infeasibility detection took 70 iterations, 0.4 ms, a frame)
+                    flags[g] = -1
+                    proven.append(g)
+                    times[g] = clock() - t2
+                    continue
             if cubic:
                 x, flag, iters[g], lam, steps[g] = cubic_sqp(update, solve, rb[i], lb_[i], ub_[i], dz[g],
                                                              sense0, sense, a_prev)
@@ -756,6 +845,8 @@ def solve_many(batch, crit, options=None, warm=None):
                 if st != "optimal":
                     flags[g] = -1 if st == "infeasible" else _LP_FAILED
                     lp_word[g] = "stage1: " + word
+                    if prove and st == "infeasible":
+                        cert, cert_on = _multiplier(Q2T[i], *fr, cert_on)
                     times[g] = clock() - t2
                     sense = sense0
                     continue
@@ -781,8 +872,12 @@ def solve_many(batch, crit, options=None, warm=None):
                 a[...] = lam > 0.0                       # sense bits: 1 upper, 3 lower active
                 a[lam < 0.0] = _ACTIVE | _LOWER
                 sense = np.maximum(a, sense0)            # = sense0 | a with a's equalities off
+                cert = None
             else:
                 sense = sense0
+                if prove and flag == -1:
+                    cert, cert_on = _multiplier(Q2T[i], *fr, cert_on)
+                    times[g] = clock() - t2
         t2 = clock()
         loop += t2 - t1
         # y = z / c and the reactions r = r0 - K y = r0 - (K / c) z
@@ -802,9 +897,12 @@ def solve_many(batch, crit, options=None, warm=None):
     if cubic:
         raw_status[optimal] = [f"daqp exitflag 1 (SQP, {int(n)} steps)" for n in steps[optimal]]
     extras = [{"daqp_sense": act[g]} if optimal[g] else {} for g in range(N)]
+    for g in proven:
+        raw_status[g] = "infeasible by an earlier frame's Farkas certificate (daqp not run)"
     if two:
         for g, word in lp_word.items():
-            raw_status[g] = word
+            if g not in proven:
+                raw_status[g] = word
         for g in np.flatnonzero(optimal):
             extras[g]["t_star"] = float(tstar[g])
     setup = time.perf_counter() - t0 - loop
