@@ -129,8 +129,8 @@ _LOWER, _BASIC, _UPPER, _ZERO, _NONBASIC = 0, 1, 2, 3, 4   # HighsBasisStatus va
 
 def _statuses(basis):
     """(column statuses, row statuses) of a HiGHS basis as int arrays."""
-    return (np.array([int(v) for v in basis.col_status], dtype=np.int8),
-            np.array([int(v) for v in basis.row_status], dtype=np.int8))
+    cs, rs = basis.col_status, basis.row_status
+    return np.fromiter(map(int, cs), np.int8, len(cs)), np.fromiter(map(int, rs), np.int8, len(rs))
 
 
 def _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi, tol=BASIS_TOL):
@@ -304,16 +304,19 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
         status, xs = lp.solve(c, rows, np.concatenate([p, hp]), A_eq, b, lo, hi)
     unbalanced: tuple = ()
     if gap_vector is not None:
-        g = np.asarray(gap_vector, float)
-        order = np.argsort(-np.abs(g))
-        unbalanced = tuple((problem.eq_name(int(j)), float(abs(g[j]))) for j in order if abs(g[j]) > GAP_TOL)
+        ag = np.abs(np.asarray(gap_vector, float))
+        order = np.argsort(-ag)
+        keep = order[ag[order] > GAP_TOL]
+        unbalanced = tuple((problem.eq_name(j), v) for j, v in zip(keep.tolist(), ag[keep].tolist()))
     if status == 0:
         s = float(xs[n])
         x = xs[:n]
         at = x[mi] >= p + s * a - AT_LIMIT_TOL * np.maximum(a, 1.0) * max(s, 1.0)
         names, flat, gid, sizes = _group_arrays(groups)
         cnt = np.bincount(gid, weights=at[flat].astype(float), minlength=len(names)) if flat.size else np.zeros(0)
-        at_limit = {names[g]: (int(cnt[g]), int(sizes[g])) for g in np.flatnonzero(cnt > 0)}
+        hit = np.flatnonzero(cnt > 0)
+        at_limit = {names[g]: (c, z) for g, c, z in zip(hit.tolist(), cnt[hit].astype(int).tolist(),
+                                                         sizes[hit].tolist())}
         return Diagnosis(s, unbalanced, at_limit)
     # no strength suffices (HiGHS said so: c, A_eq are set): find the constraint that cannot be met
     limiting = "the equilibrium cannot be met within the bounds of the joint and contact forces"

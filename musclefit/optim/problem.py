@@ -373,7 +373,16 @@ class ProblemBatch:
         return ProblemBatch(**kw)
 
     def problem(self, j: int) -> Problem:
-        """Frame ``j`` as a :class:`Problem`."""
+        """Frame ``j`` as a :class:`Problem` (the last one asked for is kept: an infeasible
+        frame's is asked for by its solve and again by its diagnosis)."""
+        last = self.__dict__.get("_last")
+        if last is not None and last[0] == j:
+            return last[1]
+        p = self._problem(j)
+        object.__setattr__(self, "_last", (j, p))
+        return p
+
+    def _problem(self, j: int) -> Problem:
         cones = ()
         if self.cone is not None:
             C = np.zeros((3, self.n))

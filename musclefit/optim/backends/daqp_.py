@@ -149,32 +149,47 @@ def farkas_proves(lam, R, rl, ru, lo, hi, primal_tol):
     return math.isfinite(L) and math.isfinite(sc) and L > FARKAS_TOL * sc + primal_tol * c1
 
 
-def farkas_multiplier(R, rl, ru, lo, hi, start=None):
-    """A Farkas multiplier of ``rl <= R z <= ru`` within the box, from the least squares
-    ``min ||R z - w||`` over ``z`` in the box and ``w`` in ``[rl, ru]`` (BVLS,
-    ``musclefit.optim.gap.bvls``, started from ``start``): its residual ``R z* - w*`` is a
-    multiplier whose bound is ``||R z* - w*||^2`` (the least squares' optimality
-    conditions), cleaned of the rounding that meets an infinite bound. Returns
-    ``(lam or None if it does not prove the frame infeasible, the BVLS pattern)``."""
-    from musclefit.optim.gap import bvls
+#: The weight of ``||z||^2`` beside ``||s||^2`` in :func:`farkas_multiplier`'s QP (scaled
+#: variables): small enough to leave the residual as good as the least squares' (to 1e-5
+#: relative on the shoulder), large enough for DAQP's factorisation.
+MULTIPLIER_EPS = 1e-6
 
+
+def farkas_multiplier(R, rl, ru, lo, hi):
+    """A Farkas multiplier of ``rl <= R z <= ru`` within the box ``lo <= z <= hi``, or None
+    if the one found does not prove them infeasible.
+
+    The least squares ``min ||R z - w||`` over ``z`` in the box and ``w`` in ``[rl, ru]``
+    has a residual ``s = R z* - w*`` whose bound (:func:`farkas_bound`) is ``||s||^2`` (its
+    optimality conditions): positive exactly when the rows cannot be met. It is solved as
+    the QP ``min ||s||^2 + eps ||z||^2`` s.t. ``rl <= R z - s <= ru``, box, by one cold DAQP
+    solve (0.3-1 ms on the shoulder, where a bounded-variable least squares took 15-25 ms
+    from a cold start), and ``s``, cleaned of the rounding that meets an infinite bound,
+    is taken only if it proves the rows infeasible.
+    """
     nr, k = R.shape
-    M = np.hstack([R, -np.eye(nr)])
-    _, r, on, _, converged = bvls(M, np.zeros(nr), np.concatenate([lo, rl]), np.concatenate([hi, ru]), start)
-    if not converged:
-        return None, None
+    n = k + nr
+    H = np.diag(np.concatenate([np.full(k, MULTIPLIER_EPS), np.ones(nr)]))
+    inf = np.full(nr, np.inf)
+    sense = np.zeros(n + nr, dtype=np.int32)
+    sense[n:][rl == ru] = _EQ
+    x, _, flag, _ = daqp.solve(H, np.zeros(n), np.hstack([R, -np.eye(nr)]), np.concatenate([hi, inf, ru]),
+                               np.concatenate([lo, -inf, rl]), sense)
+    if flag != 1:
+        return None
+    r = np.asarray(x[k:], dtype=float)
     lam = np.where((r > 0.0) & ~np.isfinite(ru) | (r < 0.0) & ~np.isfinite(rl), 0.0, r)
-    return (lam if farkas_proves(lam, R, rl, ru, lo, hi, 0.0) else None), on
+    return lam if farkas_proves(lam, R, rl, ru, lo, hi, 0.0) else None
 
 
-def _multiplier(Q2T, R, rl, ru, lo, hi, start):
+def _multiplier(Q2T, R, rl, ru, lo, hi):
     """:func:`farkas_multiplier` of a frame, its equations' part in the equations' space
-    (``Q_2`` changes from frame to frame): ``((r, the other rows' multipliers) or None, pattern)``."""
-    lam, on = farkas_multiplier(R, rl, ru, lo, hi, start)
+    (``Q_2`` changes from frame to frame): ``(r, the other rows' multipliers)`` or None."""
+    lam = farkas_multiplier(R, rl, ru, lo, hi)
     if lam is None:
-        return None, on
+        return None
     q = Q2T.shape[0]
-    return (Q2T.T @ lam[:q], lam[q:]), on
+    return Q2T.T @ lam[:q], lam[q:]
 
 
 def _sense_of(lam, sense0):
@@ -437,7 +452,8 @@ class MinmaxLP:
             return st, t, H.modelStatusToString(ms), None
         b = H.getBasis()
         self._basis = b
-        self._status = (np.array([int(x) for x in b.col_status]), np.array([int(x) for x in b.row_status]))
+        cs, rs = b.col_status, b.row_status
+        self._status = (np.fromiter(map(int, cs), np.int8, len(cs)), np.fromiter(map(int, rs), np.int8, len(rs)))
         return st, t, H.modelStatusToString(ms), b
 
     def _verified(self, rows, lo, hi, e, f, clo, chi):
@@ -765,9 +781,9 @@ def solve_many(batch, crit, options=None, warm=None):
     rank_ok = np.zeros(N, dtype=bool)
     sense = sense0
     a_prev = None                                        # the cubed criterion's last activations (z units)
-    # the Farkas multiplier of the last infeasible frame (in the equations' space, so that it
-    # carries over to the next frame's reduction) and the pattern of its least squares
-    cert, cert_on = None, None
+    # the Farkas multiplier of the last infeasible frame (its equations' part in the equations'
+    # space, so that it carries over to the next frame's reduction), and the frames it proved
+    cert = None
     proven = []
     loop = 0.0
     for s0 in range(0, N, B):
@@ -826,7 +842,9 @@ def solve_many(batch, crit, options=None, warm=None):
                 continue
             t2 = clock()
             if prove:
-                fr = (rb[i], lb_[i, k:], ub_[i, k:], lb_[i, :k], ub_[i, :k])
+                # the equations and the reaction bounds (the polygon rows are left out: the
+                # multiplier's least squares is 4x smaller, and they proved no more frames)
+                fr = (rb[i, :j1], lb_[i, k:k + j1], ub_[i, k:k + j1], lb_[i, :k], ub_[i, :k])
                 if cert is not None and farkas_proves(np.concatenate([Q2T[i] @ cert[0], cert[1]]), *fr, ptol):
                     # infeasible, proven by the last infeasible frame's multiplier: DAQP is not run
                     # (its infeasibility detection took 70 iterations, 0.4 ms, a frame)
@@ -846,7 +864,7 @@ def solve_many(batch, crit, options=None, warm=None):
                     flags[g] = -1 if st == "infeasible" else _LP_FAILED
                     lp_word[g] = "stage1: " + word
                     if prove and st == "infeasible":
-                        cert, cert_on = _multiplier(Q2T[i], *fr, cert_on)
+                        cert = _multiplier(Q2T[i], *fr)
                     times[g] = clock() - t2
                     sense = sense0
                     continue
@@ -876,7 +894,7 @@ def solve_many(batch, crit, options=None, warm=None):
             else:
                 sense = sense0
                 if prove and flag == -1:
-                    cert, cert_on = _multiplier(Q2T[i], *fr, cert_on)
+                    cert = _multiplier(Q2T[i], *fr)
                     times[g] = clock() - t2
         t2 = clock()
         loop += t2 - t1
