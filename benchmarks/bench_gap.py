@@ -1,4 +1,4 @@
-"""An infeasible frame's two extra steps, side by side: its least-squares gap and its diagnosis.
+"""An infeasible frame's extra steps side by side: its infeasibility claim, its gap, its diagnosis.
 
 Usage::
 
@@ -16,7 +16,11 @@ all of them in turn (the order swapped every round):
   agreement of the two (residual norms, components, the equation of the largest residual);
 - the diagnosis: :func:`musclefit.diagnose.diagnose` with one re-used :class:`DiagnosisLP`
   (the previous basis verified first) against the same with HiGHS on every frame (its warm
-  start from the previous basis, as before), with whether their notes are identical.
+  start from the previous basis, as before), with whether their notes are identical;
+- the infeasibility claim: DAQP's batched solve of the whole trial, a frame after an
+  infeasible one first tried against that frame's Farkas multiplier, against DAQP on
+  every frame (``farkas=False``): the infeasible frames' own times, with whether every
+  status and the solved frames' forces are the same.
 
 Per-frame medians and means over the frames, the median of ``--rounds`` rounds. Writes
 ``<out>/gap_latest.json`` and ``.md`` (default ``benchmarks/results``); numbers are measured,
@@ -55,7 +59,22 @@ def infeasible_problems(trial: str):
     batch = ProblemBatch.from_assembled(asm, model.pcsa * 1e-4)
     raw = daqp_.solve_many(batch, get_criterion("activation2"), None, None)
     idx = np.flatnonzero(np.asarray(raw.status) == "infeasible")
-    return [batch.problem(int(j)) for j in idx], motion.n_frames, _group_index(model), model.evaluator.compiled
+    return ([batch.problem(int(j)) for j in idx], motion.n_frames, _group_index(model), model.evaluator.compiled,
+            batch)
+
+
+def claims(batch, farkas: bool):
+    """DAQP's batched solve of the whole trial with or without the Farkas proof: (statuses,
+    the infeasible frames' own times, the frames proven, the forces, the wall time)."""
+    from musclefit.optim.backends import daqp_
+    from musclefit.optim.criteria import get_criterion
+
+    t0 = time.perf_counter()
+    raw = daqp_.solve_many(batch, get_criterion("activation2"), None if farkas else {"farkas": False}, None)
+    wall = time.perf_counter() - t0
+    st = np.asarray(raw.status)
+    proven = int(sum("Farkas" in str(w) for w in raw.raw_status))
+    return st, np.asarray(raw.solve_time)[st == "infeasible"], proven, raw.x, wall
 
 
 def main(argv=None) -> int:
@@ -68,7 +87,7 @@ def main(argv=None) -> int:
     from musclefit.optim.gap import GapSolver, gap_clarabel
 
     t_start = time.perf_counter()
-    probs, n_frames, groups, compiled = infeasible_problems(a.trial)
+    probs, n_frames, groups, compiled, batch = infeasible_problems(a.trial)
     print(f"[gap] {a.trial}: {len(probs)} infeasible of {n_frames} frames", flush=True)
     rounds = []
     agree = None
@@ -107,6 +126,13 @@ def main(argv=None) -> int:
             (d_new, t_dnew), (d_old, t_dold) = run_diag(lp_new, True), run_diag(lp_old, False)
         else:
             (d_old, t_dold), (d_new, t_dnew) = run_diag(lp_old, False), run_diag(lp_new, True)
+        # the infeasibility claims: DAQP on every frame, or a frame after an infeasible one
+        # first tried against that frame's Farkas multiplier
+        if rnd % 2 == 0:
+            c_new, c_old = claims(batch, True), claims(batch, False)
+        else:
+            c_old, c_new = claims(batch, False), claims(batch, True)
+        ok = c_new[0] == "optimal"
         nrm = [(np.linalg.norm(g) - np.linalg.norm(c)) / np.linalg.norm(c) for g, c in zip(g_new, g_cla)]
         comp = [float(np.abs(g - c).max() / np.abs(c).max()) for g, c in zip(g_new, g_cla)]
         argmax_same = sum(int(np.argmax(np.abs(g)) == np.argmax(np.abs(c))) for g, c in zip(g_new, g_cla))
@@ -114,10 +140,15 @@ def main(argv=None) -> int:
         med, mean = (lambda v: 1e3 * float(np.median(v))), (lambda v: 1e3 * float(np.mean(v)))
         rounds.append(dict(gap_new_med=med(t_new), gap_new_mean=mean(t_new), gap_clarabel_med=med(t_cla),
                            gap_clarabel_mean=mean(t_cla), diag_new_med=med(t_dnew), diag_new_mean=mean(t_dnew),
-                           diag_highs_med=med(t_dold), diag_highs_mean=mean(t_dold)))
+                           diag_highs_med=med(t_dold), diag_highs_mean=mean(t_dold),
+                           claim_new_med=med(c_new[1]), claim_new_mean=mean(c_new[1]), claim_daqp_med=med(c_old[1]),
+                           claim_daqp_mean=mean(c_old[1]), batch_new_s=c_new[4], batch_daqp_s=c_old[4]))
         agree = dict(counts=gs.counts, basis_reused=lp_new.reused, same_notes=same_notes,
                      norm_rel_diff_min=float(min(nrm)), norm_rel_diff_max=float(max(nrm)),
-                     component_rel_diff_max=float(max(comp)), argmax_same=argmax_same)
+                     component_rel_diff_max=float(max(comp)), argmax_same=argmax_same,
+                     claims_proven=c_new[2], claims_infeasible=int((c_new[0] == "infeasible").sum()),
+                     claims_same_status=bool((c_new[0] == c_old[0]).all()),
+                     claims_force_diff_max=float(np.abs(c_new[3][ok] - c_old[3][ok]).max(initial=0.0)))
         print(f"[gap] round {rnd + 1}/{a.rounds}: {rounds[-1]}", flush=True)
     summary = {k: statistics.median(r[k] for r in rounds) for k in rounds[0]}
     res = dict(generated=now_utc(), machine=machine_info(), trial=a.trial, frames=n_frames, infeasible=len(probs),
@@ -135,7 +166,8 @@ def main(argv=None) -> int:
 def render(res: dict) -> str:
     s, ag, info = res["summary"], res["agreement"], res["machine"]
     counts = ", ".join(f"{v} {k}" for k, v in ag["counts"].items() if v)
-    L = [f"# An infeasible frame's gap and diagnosis, side by side ({res['trial']}, seed 001's parameters + passive)",
+    L = [f"# An infeasible frame's claim, gap and diagnosis, side by side ({res['trial']}, seed 001's parameters + "
+         "passive)",
          "",
          f"Run {res['generated']} on {info.get('cpu', '?')} ({info.get('cpus_available', '?')} CPUs, shared), Python "
          f"{info.get('python', '?')}. {res['infeasible']} of {res['frames']} frames infeasible (DAQP's batched "
@@ -149,7 +181,14 @@ def render(res: dict) -> str:
          f"{s['gap_clarabel_mean'] / s['gap_new_mean']:.1f}x |",
          f"| diagnosis: previous basis verified first (before: HiGHS every frame) | {s['diag_new_med']:.3f} / "
          f"{s['diag_new_mean']:.3f} | {s['diag_highs_med']:.3f} / {s['diag_highs_mean']:.3f} | "
-         f"{s['diag_highs_mean'] / s['diag_new_mean']:.2f}x |", "",
+         f"{s['diag_highs_mean'] / s['diag_new_mean']:.2f}x |",
+         f"| infeasibility claim: a Farkas multiplier of an earlier frame tried first (before: DAQP every frame) | "
+         f"{s['claim_new_med']:.3f} / {s['claim_new_mean']:.3f} | {s['claim_daqp_med']:.3f} / "
+         f"{s['claim_daqp_mean']:.3f} | {s['claim_daqp_mean'] / s['claim_new_mean']:.1f}x |", "",
+         f"The claims over the whole trial (DAQP's batched solve, {res['frames']} frames): {s['batch_new_s']:.3f} s "
+         f"against {s['batch_daqp_s']:.3f} s; {ag['claims_proven']} of its {ag['claims_infeasible']} infeasible frames "
+         f"proven by a multiplier; {'the same status on every frame' if ag['claims_same_status'] else 'STATUSES DIFFER'}"
+         f", the solved frames' forces {'identical' if ag['claims_force_diff_max'] == 0 else 'within %.1e N' % ag['claims_force_diff_max']}.", "",
          f"Agreement (last round): the gap answered by {counts}; its residual norm minus Clarabel's, relative: "
          f"{ag['norm_rel_diff_min']:.2e} to {ag['norm_rel_diff_max']:.2e} (negative: lower than Clarabel's); largest "
          f"component difference {ag['component_rel_diff_max']:.2e} of the largest residual; the same equation of "

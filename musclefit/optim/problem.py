@@ -373,13 +373,15 @@ class ProblemBatch:
         return ProblemBatch(**kw)
 
     def problem(self, j: int) -> Problem:
-        """Frame ``j`` as a :class:`Problem` (the last one asked for is kept: an infeasible
-        frame's is asked for by its solve and again by its diagnosis)."""
-        last = self.__dict__.get("_last")
-        if last is not None and last[0] == j:
-            return last[1]
-        p = self._problem(j)
-        object.__setattr__(self, "_last", (j, p))
+        """Frame ``j`` as a :class:`Problem` (kept once made: an infeasible frame's is asked
+        for by its solve and again by its diagnosis)."""
+        made = self.__dict__.get("_made")
+        if made is None:
+            made = {}
+            object.__setattr__(self, "_made", made)
+        p = made.get(j)
+        if p is None:
+            p = made[j] = self._problem(j)
         return p
 
     def _problem(self, j: int) -> Problem:
