@@ -704,14 +704,16 @@ def solve_many(batch, crit, options=None, warm=None):
     optimal hands the frame back (``"stage1: ..."``). ``extras["t_star"]`` as per frame.
 
     Infeasible frames: after a frame DAQP (or the LP stage) found infeasible, its Farkas
-    multiplier (:func:`farkas_multiplier`, a small bounded least squares on the reduced
-    rows) is tried on the next frames first (:func:`farkas_bound`, one product with the
-    rows); a frame it proves infeasible is not given to DAQP, whose infeasibility
-    detection starts cold and took about 70 iterations (0.4 ms) a frame. Both ways end in
-    the same status, and the front door confirms every infeasible frame by its gap as
-    before. Measured on ABD01 with seed 001's parameters and ``--passive``: 575 of 585
-    infeasible frames proven so, DAQP run on the other 10 (and on the 8 frames where a
-    multiplier of an earlier frame no longer held). Option ``farkas=False`` turns it off.
+    multiplier (:func:`farkas_multiplier`: one small QP in DAQP over the reduced equations
+    and reaction-bound rows) is tried on the next frames first (:func:`farkas_bound`, one
+    product with those rows); a frame it proves infeasible is not given to DAQP, whose
+    infeasibility detection starts cold and took about 70 iterations (0.35 ms) a frame.
+    Both ways end in the same status (the proof holds for a relaxation of the frame, with a
+    margin for DAQP's tolerance), and the front door confirms every infeasible frame by its
+    gap as before. Measured on ABD01 with seed 001's parameters and ``--passive``
+    (``benchmarks/bench_gap.py``): 577 of 585 infeasible frames proven so, 0.046 against
+    0.35 ms a frame (mean), the same statuses and forces. Option ``farkas=False`` turns it
+    off.
 
     Declines (returns None) for muscles not first in ``x``, a cone on muscle variables or
     more reactions than equations. Rank-deficient reaction columns and
