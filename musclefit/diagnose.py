@@ -90,6 +90,7 @@ class DiagnosisLP:
         self.basis = None
         self.shape = None
         self._status = None
+        self._pat = None        # what _strength_vertex reads from the statuses alone
         self.reused = 0
 
     def solve(self, c, A_ub, b_ub, A_eq, b_eq, lo, hi):
@@ -116,9 +117,9 @@ class DiagnosisLP:
         ms = h.getModelStatus().name
         if ms == "kOptimal":
             self.basis, self.shape = h.getBasis(), A.shape
-            self._status = _statuses(self.basis)
+            self._status, self._pat = _statuses(self.basis), None
             return 0, np.asarray(h.getSolution().col_value)
-        self.basis = self._status = None
+        self.basis = self._status = self._pat = None
         return (2 if ms == "kInfeasible" else 4), None
 
 
@@ -154,24 +155,11 @@ def _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi, tol=BASIS_TOL):
     k, P = mi.size, Gp.shape[0]
     if lp._status is None or lp.shape != (k + P + m, n + 1):
         return None
-    cs, rs = lp._status
-    if (rs == _NONBASIC).any() or (rs == _ZERO).any() or (cs == _NONBASIC).any():
+    pat = _vertex_pattern(lp, mi, k, P, n)
+    if pat is None:
         return None
-    rm, rp, re = rs[:k], rs[k:k + P], rs[k + P:]
-    cb = cs == _BASIC
-    tbm = cb[mi] & (rm == _UPPER)               # basic muscles on their tight strength row
-    tcol = mi[tbm]
-    ux = cb[:n].copy()
-    ux[tcol] = False
-    U = np.flatnonzero(ux)                      # the unknown x (and s, last, if basic)
-    sb = bool(cb[n])
-    Tm = np.flatnonzero((rm == _UPPER) & ~tbm)  # tight strength rows of muscles at their bound
-    Tp = np.flatnonzero(rp == _UPPER)
-    Te = np.flatnonzero(re != _BASIC)
-    nT = Te.size + Tp.size + Tm.size
-    if nT != U.size + sb or (rp == _LOWER).any() or (rm == _LOWER).any():
-        return None
-    z = np.where(cs == _LOWER, lo, np.where(cs == _UPPER, hi, 0.0))
+    cb, clow, cup, tbm, tcol, U, sb, Tm, Tp, Te, nT, tm_rows, tm_cols = pat
+    z = np.where(clow, lo, np.where(cup, hi, 0.0))
     z[cb] = 0.0
     z[tcol] = lo[tcol]                          # x_i = p_i + a_i s (lo of a muscle is p_i)
     if not np.isfinite(z).all():
@@ -182,7 +170,7 @@ def _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi, tol=BASIS_TOL):
     R = np.zeros((nT, n))
     R[:Te.size] = A[Te]
     R[Te.size:Te.size + Tp.size] = Gp[Tp]
-    R[Te.size + Tp.size + np.arange(Tm.size), mi[Tm]] = 1.0
+    R[tm_rows, tm_cols] = 1.0
     rs_s = np.zeros(nT)
     rs_s[Te.size + Tp.size:] = -a[Tm]
     bound = np.concatenate([b[Te], hp[Tp], p[Tm]])
@@ -221,13 +209,43 @@ def _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi, tol=BASIS_TOL):
     d_s = 1.0 - float(rs_s @ v) + float(a[tbm] @ ye)
     dall = np.append(d, d_s)
     dtol = tol * max(1.0, float(np.abs(v).max(initial=0.0)), float(np.abs(ye).max(initial=0.0)))
-    col_bad = np.where(lo == hi, 0.0, np.where(cb, np.abs(dall), np.where(cs == _LOWER, -dall, np.where(
-        cs == _UPPER, dall, np.abs(dall)))))
+    col_bad = np.where(lo == hi, 0.0, np.where(cb, np.abs(dall), np.where(clow, -dall, np.where(
+        cup, dall, np.abs(dall)))))
     row_bad = np.concatenate([v[Te.size:], ye])  # strength and polygon rows at their upper bound: <= 0
     if not max(col_bad.max(initial=0.0), row_bad.max(initial=0.0)) <= dtol:
         return None
     lp.reused += 1
     return x
+
+
+def _vertex_pattern(lp, mi, k, P, n):
+    """What :func:`_strength_vertex` reads from ``lp``'s basis statuses alone (once per
+    basis, for every frame it is tried on; reset when HiGHS gives a new basis), or None if
+    that basis cannot be used."""
+    key = (k, P, n)
+    hit = lp._pat
+    if hit is not None and hit[0] == key and np.array_equal(hit[1], mi):
+        return hit[2]
+    cs, rs = lp._status
+    pat = None
+    if not ((rs == _NONBASIC).any() or (rs == _ZERO).any() or (cs == _NONBASIC).any()):
+        rm, rp, re = rs[:k], rs[k:k + P], rs[k + P:]
+        cb = cs == _BASIC
+        tbm = cb[mi] & (rm == _UPPER)               # basic muscles on their tight strength row
+        tcol = mi[tbm]
+        ux = cb[:n].copy()
+        ux[tcol] = False
+        U = np.flatnonzero(ux)                      # the unknown x (and s, last, if basic)
+        sb = bool(cb[n])
+        Tm = np.flatnonzero((rm == _UPPER) & ~tbm)  # tight strength rows of muscles at their bound
+        Tp = np.flatnonzero(rp == _UPPER)
+        Te = np.flatnonzero(re != _BASIC)
+        nT = Te.size + Tp.size + Tm.size
+        if nT == U.size + sb and not ((rp == _LOWER).any() or (rm == _LOWER).any()):
+            pat = (cb, cs == _LOWER, cs == _UPPER, tbm, tcol, U, sb, Tm, Tp, Te, nT,
+                   Te.size + Tp.size + np.arange(Tm.size), mi[Tm])
+    lp._pat = (key, mi.copy(), pat)
+    return pat
 
 
 def _strength_rows(mi, a, n):

@@ -414,6 +414,7 @@ class MinmaxLP:
         self._shape = None
         self._basis = None     # the HiGHS basis of the last optimum this instance found
         self._status = None    # its column and row statuses as arrays (HighsBasisStatus values)
+        self._pat_key = self._pat = None   # what _verified reads from those statuses alone
         self.reused = 0
 
     def solve(self, rows, lo, hi, e, f, clo, chi, basis=None):
@@ -454,6 +455,7 @@ class MinmaxLP:
         self._basis = b
         cs, rs = b.col_status, b.row_status
         self._status = (np.fromiter(map(int, cs), np.int8, len(cs)), np.fromiter(map(int, rs), np.int8, len(rs)))
+        self._pat_key = None
         return st, t, H.modelStatusToString(ms), b
 
     def _verified(self, rows, lo, hi, e, f, clo, chi):
@@ -471,26 +473,16 @@ class MinmaxLP:
         reduced cost has the sign of its bound (the multiplier of a row or column whose two
         bounds are equal is free).
         """
-        cs, rs = self._status
         nr, nO = rows.shape
         k = e.size
-        if nO != k or cs.size != k + 1 or rs.size != nr + k or cs[k] != _B_BASIC:
+        pat = self._pattern(nr, k)
+        if pat is None or nO != k:
             return None
-        zs, rr, mr = cs[:k], rs[:nr], rs[nr:]
-        # (ndarray methods, not np.any: on arrays this small the function wrappers cost more
-        # than the work)
-        if (zs == _B_NONBASIC).any() or (rr == _B_NONBASIC).any() or ((mr != _B_BASIC) & (mr != _B_UPPER)).any():
-            return None
-        zb = zs == _B_BASIC
-        tight = mr == _B_UPPER                  # e_i z_i - t = f_i
-        tb = zb & tight                         # z_i = (f_i + t) / e_i
-        F = np.flatnonzero(zb & ~tight)         # free unknowns beside t
-        Mn = np.flatnonzero(~zb & tight)        # fix t through a z_i at its bound
-        Rt = np.flatnonzero(rr != _B_BASIC)     # tight reduced rows
+        zb, tight, tb, F, Mn, Rt, zlow, zup, st = pat
         nt = Rt.size
-        if nt + Mn.size != 1 + F.size or (e[tb] == 0.0).any():
+        if (e[tb] == 0.0).any():
             return None
-        z = np.where(zs == _B_LOWER, clo, np.where(zs == _B_UPPER, chi, 0.0))
+        z = np.where(zlow, clo, np.where(zup, chi, 0.0))
         z[zb] = 0.0
         beta = np.zeros(k)
         beta[tb] = 1.0 / e[tb]
@@ -500,7 +492,7 @@ class MinmaxLP:
         rhs = np.empty(nt + Mn.size)
         M[:nt, 0] = Rr @ beta
         M[:nt, 1:] = Rr[:, F]
-        rhs[:nt] = np.where(rr[Rt] == _B_LOWER, lo[Rt], hi[Rt]) - Rr @ z
+        rhs[:nt] = np.where(st == _B_LOWER, lo[Rt], hi[Rt]) - Rr @ z
         M[nt:, 0] = -1.0
         rhs[nt:] = f[Mn] - e[Mn] * z[Mn]
         if not np.isfinite(rhs).all():
@@ -531,17 +523,42 @@ class MinmaxLP:
         w[tb] = -Ry[tb] / e[tb]
         d = -(e * w + Ry)                        # reduced costs of z (0 for the basic ones)
         dtol = tol * max(1.0, float(np.abs(v).max(initial=0.0)))
-        st = rr[Rt]
         free_r = lo[Rt] == hi[Rt]                # an equality row's multiplier is free
         free_z = clo == chi
         bad = np.concatenate([
             w[tight],                                                        # rows at upper: <= 0
             np.where(free_r, 0.0, np.where(st == _B_LOWER, -y, np.where(st == _B_UPPER, y, np.abs(y)))),
             np.abs(d[zb]) / (1.0 + np.abs(e[zb])),                            # accuracy of the solve
-            np.where(zb | free_z, 0.0, np.where(zs == _B_LOWER, -d, np.where(zs == _B_UPPER, d, np.abs(d))))])
+            np.where(zb | free_z, 0.0, np.where(zlow, -d, np.where(zup, d, np.abs(d))))])
         if not bad.max(initial=0.0) <= dtol:
             return None
         return t
+
+    def _pattern(self, nr, k):
+        """What :meth:`_verified` reads from the basis's statuses alone (computed once per
+        basis, for every frame it is tried on), or None if the basis cannot be used here."""
+        key = (nr, k)                            # (reset whenever the statuses change)
+        if self._pat_key == key:
+            return self._pat
+        self._pat_key, self._pat = key, None
+        cs, rs = self._status
+        if cs.size != k + 1 or rs.size != nr + k or cs[k] != _B_BASIC:
+            return None
+        zs, rr, mr = cs[:k], rs[:nr], rs[nr:]
+        # (ndarray methods, not np.any: on arrays this small the function wrappers cost more
+        # than the work)
+        if (zs == _B_NONBASIC).any() or (rr == _B_NONBASIC).any() or ((mr != _B_BASIC) & (mr != _B_UPPER)).any():
+            return None
+        zb = zs == _B_BASIC
+        tight = mr == _B_UPPER                  # e_i z_i - t = f_i
+        tb = zb & tight                         # z_i = (f_i + t) / e_i
+        F = np.flatnonzero(zb & ~tight)         # free unknowns beside t
+        Mn = np.flatnonzero(~zb & tight)        # fix t through a z_i at its bound
+        Rt = np.flatnonzero(rr != _B_BASIC)     # tight reduced rows
+        if Rt.size + Mn.size != 1 + F.size:
+            return None
+        self._pat = (zb, tight, tb, F, Mn, Rt, zs == _B_LOWER, zs == _B_UPPER, rr[Rt])
+        return self._pat
 
 
 class DaqpCompiled:
@@ -837,17 +854,19 @@ def solve_many(batch, crit, options=None, warm=None):
         if s0 == 0:
             model.setup(2.0 * np.eye(k), f[0], rows[0], bu[0], bl[0], sense0.copy())
             model.settings = opts
+        def proof_rows(i):
+            # the rows of a Farkas proof: the equations and the reaction bounds (the polygon
+            # rows are left out: the multiplier's QP is 4x smaller, and they proved no more frames)
+            return rb[i, :j1], lb_[i, k:k + j1], ub_[i, k:k + j1], lb_[i, :k], ub_[i, :k]
+
         t1 = clock()
         for i in range(nb):
             g = s0 + i
             if not ok[i]:
                 continue
             t2 = clock()
-            if prove:
-                # the equations and the reaction bounds (the polygon rows are left out: the
-                # multiplier's least squares is 4x smaller, and they proved no more frames)
-                fr = (rb[i, :j1], lb_[i, k:k + j1], ub_[i, k:k + j1], lb_[i, :k], ub_[i, :k])
-                if cert is not None and farkas_proves(np.concatenate([Q2T[i] @ cert[0], cert[1]]), *fr, ptol):
+            if cert is not None:
+                if farkas_proves(np.concatenate([Q2T[i] @ cert[0], cert[1]]), *proof_rows(i), ptol):
                     # infeasible, proven by the last infeasible frame's multiplier: DAQP is not run
                     # (its infeasibility detection took 70 iterations, 0.4 ms, a frame)
                     flags[g] = -1
@@ -866,7 +885,7 @@ def solve_many(batch, crit, options=None, warm=None):
                     flags[g] = -1 if st == "infeasible" else _LP_FAILED
                     lp_word[g] = "stage1: " + word
                     if prove and st == "infeasible":
-                        cert = _multiplier(Q2T[i], *fr)
+                        cert = _multiplier(Q2T[i], *proof_rows(i))
                     times[g] = clock() - t2
                     sense = sense0
                     continue
@@ -896,7 +915,7 @@ def solve_many(batch, crit, options=None, warm=None):
             else:
                 sense = sense0
                 if prove and flag == -1:
-                    cert = _multiplier(Q2T[i], *fr)
+                    cert = _multiplier(Q2T[i], *proof_rows(i))
                     times[g] = clock() - t2
         t2 = clock()
         loop += t2 - t1
