@@ -290,6 +290,7 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
     lp : DiagnosisLP, optional
         A HiGHS instance to re-use (warm-started from its last frame); a new one if None.
     """
+    from .optim.gap import by_size
     from .optim.problem import cone_to_polygon
 
     lp = DiagnosisLP() if lp is None else lp
@@ -323,7 +324,7 @@ def diagnose(problem, groups: dict[str, tuple[int, ...]], gap_vector: np.ndarray
     unbalanced: tuple = ()
     if gap_vector is not None:
         ag = np.abs(np.asarray(gap_vector, float))
-        order = np.argsort(-ag)
+        order = by_size(ag)                      # (ties in equation order)
         keep = order[ag[order] > GAP_TOL]
         unbalanced = tuple((problem.eq_name(j), v) for j, v in zip(keep.tolist(), ag[keep].tolist()))
     if status == 0:

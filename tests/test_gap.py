@@ -214,3 +214,47 @@ def test_an_active_set_that_did_not_settle_is_not_taken(monkeypatch):
     g, x, method = gap.GapSolver()(p, clarabel_ok=False)
     assert method == BY_BOUNDS_ONLY
     np.testing.assert_allclose(np.linalg.norm(g), 4.0, rtol=1e-6)   # eq2 alone: the cone is not met
+
+
+def test_equations_by_size_name_ties_in_equation_order():
+    """A moment left unbalanced at a joint is the same on both bones to rounding: such ties
+    are listed in equation order, whatever the rounding, so that a note does not change
+    with it; distinct sizes keep their order."""
+    from musclefit.optim.gap import by_size
+
+    g = np.array([0.5, -2.0, 2.0 * (1 + 1e-13), 1.0, 0.0, -1.0 * (1 - 1e-12)])
+    assert by_size(g).tolist() == [1, 2, 3, 5, 0, 4]
+    rng = np.random.default_rng(3)
+    for _ in range(20):   # rounding-level noise never reorders, a real difference always does
+        noisy = g * (1 + 1e-14 * rng.normal(size=g.size))
+        assert by_size(noisy).tolist() == [1, 2, 3, 5, 0, 4]
+    assert by_size(np.array([1.0, 1.0 + 1e-6])).tolist() == [1, 0]
+    assert by_size(np.zeros(0)).tolist() == []
+
+
+def test_after_a_move_into_the_cone_the_next_frame_starts_from_the_moved_point():
+    """The pattern kept for the next frame is the moved point's, not the least squares'
+    (on the shoulder the next frame's least squares then mostly lands in the cone by itself:
+    benchmarks/bench_gap.py). Here the move pushes v to its upper bound, where the least
+    squares had it free; the next answer is certified with the same residual."""
+    # [a, R0, R1, R2, u, v]: a in [0, 1] asked for 5; R0 = 1; R1 + 0.1 u + 0.1 v = 2 puts R1
+    # at 1.96, outside the cone |(R1, R2)| <= R0; moving R1 into it needs u + v up by ~10,
+    # and v <= 1 stops v on the way
+    A = np.array([[0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
+                  [0.0, 0.0, 1.0, 0.0, 0.1, 0.1],
+                  [1.0, 0.0, 0.0, 0.0, 0.0, 0.0]])
+    b = np.array([1.0, 2.0, 5.0])
+    lb = np.array([0.0, -np.inf, -np.inf, -np.inf, -np.inf, -np.inf])
+    ub = np.array([1.0, np.inf, np.inf, np.inf, np.inf, 1.0])
+    C = np.zeros((3, 6))
+    C[0, 1] = C[1, 2] = C[2, 3] = 1.0
+    p = _problem(A, b, lb, ub, cones=(C,), muscles=[0])
+    x0, _, on0, _, _ = bvls(A, b, lb, ub)
+    assert on0[5] == 0                                   # the least squares has v free
+    gs = GapSolver()
+    g, x, method = gs(p)
+    assert method == BY_FACE and x[5] == pytest.approx(1.0)
+    assert gs.start.tolist() == [1, 0, 0, 0, 0, 1]       # v now starts at its upper bound
+    g2, x2, method2 = gs(p)
+    np.testing.assert_allclose(g2, g, atol=1e-12)
+    assert certify(p, x2) is not None

@@ -60,6 +60,28 @@ _FREE_TOL = 1e-9
 _RN_FLOOR = 1e-6
 
 _AT_LOWER, _FREE, _AT_UPPER = -1, 0, 1
+#: Residuals within this fraction of the largest are ties, listed in equation order: a
+#: moment left unbalanced at a joint is the same on both bones (to 1e-13 relative), and
+#: rounding must not decide which is named first.
+TIE_RTOL = 1e-9
+
+
+def by_size(g) -> np.ndarray:
+    """Indices of ``g`` by decreasing ``|g|``; ties (within :data:`TIE_RTOL` of the largest
+    ``|g|`` of the first of them) in index order."""
+    ag = np.abs(np.asarray(g, dtype=float))
+    order = np.argsort(-ag, kind="stable")
+    vals = ag[order].tolist()
+    idx = order.tolist()
+    tol = TIE_RTOL * (vals[0] if vals else 0.0)
+    out, i = [], 0
+    while i < len(idx):
+        j = i + 1
+        while j < len(idx) and vals[i] - vals[j] <= tol:
+            j += 1
+        out.extend(sorted(idx[i:j]))
+        i = j
+    return np.array(out, dtype=np.intp)
 
 
 def _cosines(scale, r, g, atl, atu, fixed):
@@ -300,6 +322,11 @@ class GapSolver:
             r = certify(problem, x2) if x2 is not None else None
             if r is not None:
                 self.counts[BY_FACE] += 1
+                # the next frame starts from the moved point's bound pattern: on the shoulder
+                # its least squares then mostly lands in the cone (ABD01: 1 move, not 152)
+                sx = 1.0 + np.abs(x2)
+                self.start = np.where((x2 - lb) <= FEAS_TOL * sx, _AT_LOWER,
+                                      np.where((ub - x2) <= FEAS_TOL * sx, _AT_UPPER, _FREE)).astype(np.int8)
                 return r, x2, BY_FACE
         if clarabel_ok:
             out = gap_clarabel(problem)

@@ -37,6 +37,7 @@ from musclefit.errors import BackendError, ProblemError
 from musclefit.optim.backends import (REGISTRY, RawResult, check_backend, choose_backend, choose_fallback,
                                       get_backend, installed)
 from musclefit.optim.criteria import LP_QP, get_criterion, objective_value, standard_form
+from musclefit.optim.gap import by_size
 from musclefit.optim.problem import Problem, ProblemBatch
 from musclefit.optim.verify import TOL, verify
 
@@ -255,7 +256,7 @@ class Solver:
                 raw.status = "failed"
                 raw.raw_status += f" (claimed infeasible, but least-squares gap is {g:.3g})"
             else:
-                j = int(np.argmax(np.abs(gvec)))
+                j = int(by_size(gvec)[0])
                 gapinfo = dict(gap=g, gap_vector=gvec, gap_equation=problem.eq_name(j),
                                gap_method=method, gap_x=xls)
         if raw.status == "failed" and self.fallback_name is not None:
@@ -270,7 +271,7 @@ class Solver:
             note = f"{first}; fell back to {comp.name}: {raw.status}"
             if raw.status == "infeasible" and gapinfo is None:
                 gvec, xls, method = self.gap(problem)
-                j = int(np.argmax(np.abs(gvec)))
+                j = int(by_size(gvec)[0])
                 gapinfo = dict(gap=float(np.max(np.abs(gvec))), gap_vector=gvec,
                                gap_equation=problem.eq_name(j), gap_method=method, gap_x=xls)
         elif raw.status == "failed":
