@@ -114,8 +114,11 @@ def targets(res: dict) -> list[dict]:
     if inf and inf.get("solve_fps"):
         add(f"half-infeasible motion ({inf['trial']}, barrientos2005 + passive), solve step", inf["solve_fps"],
             TARGETS["e2e_fps_infeasible"], "frames/s", True,
-            f"{inf['infeasible']} of {inf['frames']} frames infeasible, each diagnosed; whole process "
-            f"{inf['fps']:.0f} frames/s ({inf['wall_s']:.2f} s); geometry "
+            f"{inf['infeasible']} of {inf['frames']} frames infeasible, each diagnosed; "
+            + (f"median of {len(inf['solve_s_runs'])} processes (solve steps "
+               + ", ".join(f"{inf['frames'] / x:.0f}" for x in inf['solve_s_runs']) + " frames/s); "
+               if len(inf.get("solve_s_runs", [])) > 1 else "")
+            + f"whole process {inf['fps']:.0f} frames/s ({inf['wall_s']:.2f} s); geometry "
             f"{'compiled' if inf.get('compiled_geometry') else 'interpreted'}")
     for key, what in (("all", "CasADi functions only"), ("all_compiled", "with the compiled geometry library")):
         b = res.get("build", {}).get(key)

@@ -39,6 +39,7 @@ import argparse  # noqa: E402
 import cProfile  # noqa: E402
 import io  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
 import pstats  # noqa: E402
 import shutil  # noqa: E402
 import sys  # noqa: E402
@@ -496,14 +497,24 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
         log(f"compiled the geometry of das4_shoulder_barrientos2005 in {time.perf_counter() - t0:.1f} s")
     cmd = [sys.executable, "-m", "musclefit.cli", "solve", f, "--model", "das4_shoulder_barrientos2005", "--passive",
            "-o", str(res_file), "-q", "--accept-unsolved"]
-    t0 = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=env)
-    wall = time.perf_counter() - t0
-    n = nd or motions[t].n_frames
+    # the median of three processes (one is at the machine's mercy: 440-820 frames/s for the
+    # same code in one A/B session; one with --quick)
+    runs = []
+    for _ in range(1 if cfg.quick else 3):
+        t0 = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=3600, env=env)
+        wall = time.perf_counter() - t0
+        m = re.search(r"solve time: ([0-9.]+) s", proc.stdout)
+        runs.append((float(m.group(1)) if m else math.inf, wall, proc))
+        if proc.returncode != 0:
+            break
+    solve_s, wall, proc = sorted(runs, key=lambda r: r[0])[len(runs) // 2]
     m = re.search(r"solve time: ([0-9.]+) s", proc.stdout)
+    n = nd or motions[t].n_frames
     c = re.search(r"infeasible: (\d+)", proc.stdout)
     inf = dict(trial=t, frames=n, wall_s=wall, fps=n / wall, exit_status=proc.returncode, compiled_geometry=compiled_weak,
                solve_s=float(m.group(1)) if m else None, infeasible=int(c.group(1)) if c else None,
+               solve_s_runs=[r[0] for r in runs], wall_s_runs=[r[1] for r in runs],
                diagnosis_lines=[ln for ln in proc.stdout.splitlines() if "could not carry" in ln or "infeasible"
                                 in ln][:3],
                command=f"musclefit solve {Path(f).name} --model das4_shoulder_barrientos2005 --passive -q "

@@ -21,8 +21,9 @@ user can act on:
 HiGHS solves the LP (:class:`DiagnosisLP`, warm-started from the previous infeasible frame's
 basis), unless that basis, verified on this frame first (:func:`_strength_vertex`), is still
 optimal. Measured on ABD01 with seed 001's parameters and ``--passive`` (585 infeasible
-frames, ``benchmarks/bench_gap.py``): the basis held on 408; a diagnosis took 0.73 ms
-(median; mean 1.0 ms) against 1.15 ms with HiGHS on every frame, the same note on all 585.
+frames, ``benchmarks/bench_gap.py``): the basis held on 408; a diagnosis took 0.37 ms
+(median; mean 0.63 ms) against 0.76 ms (mean 0.84 ms) with HiGHS on every frame, the same
+note on all 585.
 """
 from __future__ import annotations
 

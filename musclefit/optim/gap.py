@@ -31,11 +31,12 @@ taken:
 
 Measured on ABD01 with seed 001's parameters and ``--passive`` (585 infeasible frames,
 ``benchmarks/bench_gap.py``, each way over all the frames in turn, in one process): steps
-1-3 answered every frame, 433 by the least squares alone and 152 after the move into the
-cone; 0.44 ms a frame (median; mean 0.69 ms) against 3.95 ms (mean 4.1 ms) for Clarabel's
-SOCP. Its residual norm was at or below Clarabel's on every frame (by up to 1.2e-7
-relative: the interior point stops short), its components within 6e-5 of the largest
-residual, the equation of the largest residual the same on all 585.
+1-3 answered every frame, 584 by the least squares alone and 1 after the move into the cone
+(152 before a frame after a move started from the moved point's bound pattern); 0.25 ms a
+frame (median; mean 0.38 ms) against 2.97 ms (mean 2.98 ms) for Clarabel's SOCP. Its
+residual norm was at or below Clarabel's on every frame (by up to 1.2e-7 relative: the
+interior point stops short), its components within 6e-5 of the largest residual, the
+equation of the largest residual the same on all 585.
 """
 from __future__ import annotations
 
