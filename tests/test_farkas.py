@@ -8,8 +8,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-pytest.importorskip("daqp")
-from musclefit.optim.backends.daqp_ import farkas_bound, farkas_multiplier, farkas_proves  # noqa: E402
+from musclefit.optim.backends.daqp_ import farkas_bound, farkas_multiplier, farkas_proves
 
 INF = np.inf
 

@@ -127,9 +127,9 @@ def farkas_bound(lam, R, rl, ru, lo, hi):
     sum_{lam_j < 0} lam_j rl_j`` (an equality row, ``rl = ru``, takes either sign), while
     the box gives ``(R^T lam)^T z >= sum_i min(c_i lo_i, c_i hi_i)``, ``c = R^T lam``.
     ``L`` is the second minus the first: if it is positive no ``z`` is feasible, whatever
-    ``lam`` is. Here the rows are the reduced problem's (the equations the reactions leave
-    to the muscles, the reaction bounds, the GH polygon) and the box the muscles' bounds,
-    so ``L > 0`` proves the frame infeasible. An infinite bound met by a coefficient of the
+    ``lam`` is. Here the rows are some of the reduced problem's (the equations the reactions
+    leave to the muscles and the reaction bounds; the GH polygon is left out, a relaxation)
+    and the box the muscles' bounds, so ``L > 0`` proves the frame infeasible. An infinite bound met by a coefficient of the
     wrong sign gives ``L = -inf``.
     """
     c = R.T @ lam
@@ -868,7 +868,7 @@ def solve_many(batch, crit, options=None, warm=None):
             if cert is not None:
                 if farkas_proves(np.concatenate([Q2T[i] @ cert[0], cert[1]]), *proof_rows(i), ptol):
                     # infeasible, proven by the last infeasible frame's multiplier: DAQP is not run
-                    # (its infeasibility detection took 70 iterations, 0.4 ms, a frame)
+                    # (its infeasibility detection took about 70 iterations, 0.24-0.35 ms, a frame)
                     flags[g] = -1
                     proven.append(g)
                     times[g] = clock() - t2
@@ -939,9 +939,8 @@ def solve_many(batch, crit, options=None, warm=None):
     for g in proven:
         raw_status[g] = "infeasible by an earlier frame's Farkas certificate (daqp not run)"
     if two:
-        for g, word in lp_word.items():
-            if g not in proven:
-                raw_status[g] = word
+        for g, word in lp_word.items():          # (a proven frame's LP did not run)
+            raw_status[g] = word
         for g in np.flatnonzero(optimal):
             extras[g]["t_star"] = float(tstar[g])
     setup = time.perf_counter() - t0 - loop
