@@ -393,3 +393,25 @@ def test_batched_minmax_equals_the_per_frame_path(model, abd):
         assert np.max(s.activations) <= s.extras["t_star"] * (1 + 1e-3) * (1 + 1e-12) + 1e-9
         np.testing.assert_allclose(s.x, ref.x, atol=1e-4)
         assert s.objective == pytest.approx(ref.objective, rel=1e-7)
+
+
+def test_a_batch_keeps_its_recent_problems_and_no_more():
+    """``ProblemBatch.problem`` keeps what it made (the diagnosis asks for an infeasible
+    frame's Problem again after its chunk is solved), but at most KEPT_PROBLEMS of them, so
+    that a long batch solved per frame does not keep a Problem for every frame."""
+    from musclefit.optim import problem as problem_mod
+
+    n = problem_mod.KEPT_PROBLEMS + 40
+    p = one_joint(R, S, 2.0)
+    batch = ProblemBatch(A=np.repeat(p.A_eq[None], n, 0), b=np.repeat(p.b_eq[None], n, 0),
+                         lb=np.repeat(p.lb[None], n, 0), ub=np.repeat(p.ub[None], n, 0),
+                         muscle_idx=p.muscle_idx, scale=np.repeat(p.scale[None], n, 0),
+                         passive=np.repeat(p.passive[None], n, 0), names=p.names)
+    first = batch.problem(0)
+    assert batch.problem(0) is first
+    made = [batch.problem(j) for j in range(n)]
+    assert len(batch.__dict__["_made"]) == problem_mod.KEPT_PROBLEMS
+    assert batch.problem(n - 1) is made[-1]
+    again = batch.problem(0)                            # made anew, equal to the first
+    assert again is not first
+    np.testing.assert_array_equal(again.A_eq, first.A_eq)

@@ -95,6 +95,12 @@ def _cosines(scale, r, g, atl, atu, fixed):
     return w / (colnorm * rn)
 
 
+def _at_bounds(x, lb, ub):
+    """Which variables sit at their lower and their upper bound (to :data:`FEAS_TOL`)."""
+    sx = 1.0 + np.abs(x)
+    return (x - lb) <= FEAS_TOL * sx, (ub - x) <= FEAS_TOL * sx
+
+
 def _scale(A, b):
     colnorm = np.sqrt((A * A).sum(axis=0))
     return np.maximum(colnorm, 1e-300), _RN_FLOOR * (1.0 + float(np.abs(b).max(initial=0.0)))
@@ -186,8 +192,7 @@ def certify(problem, x):
         return None
     r = A @ x - b
     g = A.T @ r
-    atl = (x - lb) <= FEAS_TOL * sx
-    atu = (ub - x) <= FEAS_TOL * sx
+    atl, atu = _at_bounds(x, lb, ub)
     if not _cosines(_scale(A, b), r, g, atl, atu, lb == ub).max(initial=0.0) <= COS_TOL:
         return None
     return r
@@ -325,9 +330,8 @@ class GapSolver:
                 self.counts[BY_FACE] += 1
                 # the next frame starts from the moved point's bound pattern: on the shoulder
                 # its least squares then mostly lands in the cone (ABD01: 1 move, not 152)
-                sx = 1.0 + np.abs(x2)
-                self.start = np.where((x2 - lb) <= FEAS_TOL * sx, _AT_LOWER,
-                                      np.where((ub - x2) <= FEAS_TOL * sx, _AT_UPPER, _FREE)).astype(np.int8)
+                atl, atu = _at_bounds(x2, lb, ub)
+                self.start = np.where(atl, _AT_LOWER, np.where(atu, _AT_UPPER, _FREE)).astype(np.int8)
                 return r, x2, BY_FACE
         if clarabel_ok:
             out = gap_clarabel(problem)

@@ -280,6 +280,10 @@ class Problem:
         )
 
 
+#: Problems a :class:`ProblemBatch` keeps once made (twice the pipeline's chunk of frames).
+KEPT_PROBLEMS = 512
+
+
 @dataclass(frozen=True, eq=False, kw_only=True)
 class ProblemBatch:
     """N frames of one structure, as stacked arrays (keyword construction).
@@ -373,14 +377,17 @@ class ProblemBatch:
         return ProblemBatch(**kw)
 
     def problem(self, j: int) -> Problem:
-        """Frame ``j`` as a :class:`Problem` (kept once made: an infeasible frame's is asked
-        for by its solve and again by its diagnosis)."""
+        """Frame ``j`` as a :class:`Problem` (the last :data:`KEPT_PROBLEMS` made are kept: an
+        infeasible frame's is asked for by its solve and again by its diagnosis, after its
+        chunk of the motion; a batch of any length keeps no more)."""
         made = self.__dict__.get("_made")
         if made is None:
             made = {}
             object.__setattr__(self, "_made", made)
         p = made.get(j)
         if p is None:
+            if len(made) >= KEPT_PROBLEMS:
+                del made[next(iter(made))]           # the oldest (dicts keep their order)
             p = made[j] = self._problem(j)
         return p
 
