@@ -84,9 +84,10 @@ class DiagnosisLP:
     def __init__(self):
         import highspy
 
-        from .optim.backends.daqp_ import _quiet_highs
+        from .optim.backends.daqp_ import _quiet_highs, highs_statuses
         self._hs = highspy
         self.h = _quiet_highs(highspy)
+        self._statuses_of = highs_statuses
         self.h.setOptionValue("presolve", "off")   # it would discard the warm basis
         self.basis = None
         self.shape = None
@@ -118,8 +119,9 @@ class DiagnosisLP:
         ms = h.getModelStatus().name
         if ms == "kOptimal":
             self.basis, self.shape = h.getBasis(), A.shape
-            self._status, self._pat = _statuses(self.basis), None
-            return 0, np.asarray(h.getSolution().col_value)
+            x = np.asarray(h.getSolution().col_value)
+            self._status, self._pat = self._statuses_of(h, lo, hi, rlo, rhi, x), None
+            return 0, x
         self.basis = self._status = self._pat = None
         return (2 if ms == "kInfeasible" else 4), None
 
@@ -127,12 +129,6 @@ class DiagnosisLP:
 #: Primal and dual feasibility tolerance (relative) of a re-used basis (HiGHS's own are 1e-7).
 BASIS_TOL = 1e-9
 _LOWER, _BASIC, _UPPER, _ZERO, _NONBASIC = 0, 1, 2, 3, 4   # HighsBasisStatus values
-
-
-def _statuses(basis):
-    """(column statuses, row statuses) of a HiGHS basis as int arrays."""
-    cs, rs = basis.col_status, basis.row_status
-    return np.fromiter(map(int, cs), np.int8, len(cs)), np.fromiter(map(int, rs), np.int8, len(rs))
 
 
 def _strength_vertex(lp, A, b, Gp, hp, mi, a, p, lo, hi, tol=BASIS_TOL):

@@ -14,6 +14,8 @@ from musclefit.optim.backends import daqp_
 
 from conftest import REPO
 
+INF = np.inf
+
 
 def _toy(e, chi=(1.0, 1.0, 1.0)):
     """min t s.t. e_i z_i <= t, z_1 + z_2 + z_3 = 1, 0 <= z <= chi: t* = 1 / sum(1 / e_i)
@@ -89,3 +91,70 @@ def test_consecutive_real_frames_give_highs_t_star(model, consecutive, monkeypat
         assert a.status == b.status == "optimal"
         assert a.extras["t_star"] == pytest.approx(b.extras["t_star"], rel=1e-9, abs=1e-12)
         np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-6)
+
+
+def _highs(c, A, rlo, rhi, lo, hi, basis=None):
+    import highspy
+
+    h = daqp_._quiet_highs(highspy)
+    h.setOptionValue("presolve", "off")
+    m, n = A.shape
+    nz = A != 0.0
+    h.passModel(n, m, int(nz.sum()), 2, 1, 0.0, c, lo, hi, rlo, rhi,
+                np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int32),
+                np.nonzero(nz)[1].astype(np.int32), A[nz], np.zeros(n, dtype=np.int32))
+    if basis is not None:
+        h.setBasis(basis)
+    h.run()
+    return h
+
+
+def test_highs_statuses_match_highs_own():
+    """The statuses read from HiGHS's basic variables and its solution are HiGHS's own (a
+    nonbasic equality row may be named at either bound: it sits at both)."""
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        m, n = 6, 9
+        A = rng.standard_normal((m, n))
+        x0 = rng.uniform(0.2, 0.8, n)
+        r0 = A @ x0
+        rlo = np.where(rng.random(m) < 0.5, -INF, r0 - 0.5)
+        rhi = r0 + 0.5
+        rlo[0] = rhi[0] = r0[0]
+        lo, hi = np.zeros(n), np.ones(n)
+        hi[1] = lo[1] = 0.3                       # a fixed column
+        h = _highs(rng.standard_normal(n), A, rlo, rhi, lo, hi)
+        cs, rs = daqp_.highs_statuses(h, lo, hi, rlo, rhi)
+        b = h.getBasis()
+        hc = np.array([int(s) for s in b.col_status])
+        hr = np.array([int(s) for s in b.row_status])
+        fixed_c = lo == hi
+        assert np.array_equal(cs[~fixed_c], hc[~fixed_c])
+        assert np.array_equal(cs[fixed_c] == daqp_._B_BASIC, hc[fixed_c] == daqp_._B_BASIC)
+        eqr = rlo == rhi
+        assert np.array_equal(rs[~eqr], hr[~eqr])
+        assert np.array_equal(rs[eqr] == daqp_._B_BASIC, hr[eqr] == daqp_._B_BASIC)
+
+
+def test_highs_statuses_on_real_frames_are_highs_own(consecutive, monkeypatch):
+    """On 60 consecutive ABD01 frames (min-max, HiGHS on every frame): after each HiGHS
+    optimum the statuses read from its basic variables are those of its basis (equality
+    rows: basic or not, as HiGHS says)."""
+    real = daqp_.highs_statuses
+    seen = []
+
+    def checked(h, lo, hi, rlo, rhi, col_value=None):
+        cs, rs = real(h, lo, hi, rlo, rhi, col_value)
+        b = h.getBasis()
+        hc = np.array([int(s) for s in b.col_status])
+        hr = np.array([int(s) for s in b.row_status])
+        eqr = rlo == rhi
+        assert np.array_equal(cs, hc)
+        assert np.array_equal(rs[~eqr], hr[~eqr]) and np.array_equal(rs[eqr] == 1, hr[eqr] == 1)
+        seen.append(eqr.sum())
+        return cs, rs
+
+    monkeypatch.setattr(daqp_, "highs_statuses", checked)
+    monkeypatch.setattr(daqp_.MinmaxLP, "_verified", lambda self, *a: None)
+    assert all(s.status == "optimal" for s in solve_many(consecutive, "minmax", "daqp"))
+    assert len(seen) == 60 and min(seen) > 0

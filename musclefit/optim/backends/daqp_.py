@@ -378,6 +378,33 @@ def _quiet_highs(highspy):
     return h
 
 
+def highs_statuses(h, lo, hi, rlo, rhi, col_value=None):
+    """The column and row statuses (``HighsBasisStatus`` values, int8 arrays) of HiGHS's
+    optimal basis, read from its basic variables and its solution: reading
+    ``getBasis().col_status`` converts every entry to a Python enum, 3 to 6 times the cost.
+
+    A nonbasic variable sits exactly at the bound its status names; one whose two bounds
+    are equal (a fixed column, an equality row) is named here at its lower (column) or
+    upper (row) bound, where HiGHS may name either: it sits at both, so what the statuses
+    say about the vertex is the same. Where a nonbasic value is at neither of its finite
+    bounds the statuses are read from HiGHS's basis itself."""
+    _, bv = h.getBasicVariables()
+    bv = np.asarray(bv)
+    sol = h.getSolution()
+    xv = np.asarray(sol.col_value if col_value is None else col_value, dtype=float)
+    rv = np.asarray(sol.row_value, dtype=float)
+    cs = np.where(xv == lo, _B_LOWER, np.where(xv == hi, _B_UPPER, _B_ZERO)).astype(np.int8)
+    rs = np.where(rv == rhi, _B_UPPER, np.where(rv == rlo, _B_LOWER, _B_ZERO)).astype(np.int8)
+    cs[bv[bv >= 0]] = _B_BASIC
+    rs[-1 - bv[bv < 0]] = _B_BASIC
+    if (((cs == _B_ZERO) & (np.isfinite(lo) | np.isfinite(hi))).any()
+            or ((rs == _B_ZERO) & (np.isfinite(rlo) | np.isfinite(rhi))).any()):
+        b = h.getBasis()
+        cs = np.fromiter(map(int, b.col_status), np.int8, len(b.col_status))
+        rs = np.fromiter(map(int, b.row_status), np.int8, len(b.row_status))
+    return cs, rs
+
+
 class MinmaxLP:
     """Stage 1 of min-max, ``min t  s.t.  e_i y_i - f_i <= t`` and the reduced rows, in one
     HiGHS instance re-used frame after frame.
@@ -448,13 +475,13 @@ class MinmaxLP:
         H.run()
         ms = H.getModelStatus()
         st = HIGHS_STATUS.get(ms.name, "failed")
-        t = float(H.getSolution().col_value[-1]) if st == "optimal" else None
         if st != "optimal":
-            return st, t, H.modelStatusToString(ms), None
+            return st, None, H.modelStatusToString(ms), None
+        xv = np.asarray(H.getSolution().col_value)
+        t = float(xv[-1])
         b = H.getBasis()
         self._basis = b
-        cs, rs = b.col_status, b.row_status
-        self._status = (np.fromiter(map(int, cs), np.int8, len(cs)), np.fromiter(map(int, rs), np.int8, len(rs)))
+        self._status = highs_statuses(H, np.append(clo, -np.inf), np.append(chi, np.inf), rlo, rhi, xv)
         self._pat_key = None
         return st, t, H.modelStatusToString(ms), b
 
