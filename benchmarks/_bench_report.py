@@ -55,7 +55,10 @@ def targets(res: dict) -> list[dict]:
                 TARGETS["e2e_fps_quadratic"], "frames/s", True,
                 f"{d[0]['frames']} frames, backend used {d[0]['backends_used']}"
                 + (f"; median of {len(d[0]['passes_s'])} passes in one process" if len(d[0].get("passes_s", [])) > 1
-                   else ""))
+                   else "")
+                + (f"; the median of {len(d[0]['fps_processes'])} such processes ("
+                   + ", ".join(f"{x:,.0f}" for x in d[0]["fps_processes"]) + " frames/s)"
+                   if len(d[0].get("fps_processes", [])) > 1 else ""))
     q = [r for r in e2e if r["criterion"] in QUADRATIC and r["backend"] != "auto"]
     if q:
         b = max(q, key=lambda r: r["fps"])

@@ -74,6 +74,7 @@ class Config:
             self.e2e_default_frames = 5
             self.e2e_warmup = False
             self.e2e_repeats = 1
+            self.e2e_processes = 1
             self.cold_builds, self.cached_builds = 1, 1
             self.cvxpy_frames = (1, 3)
             self.slsqp_frames = (1, 2)
@@ -97,6 +98,7 @@ class Config:
             self.e2e_default_frames = None    # the whole trial
             self.e2e_warmup = True
             self.e2e_repeats = 5     # the default path's and the command line's runs: median of 5
+            self.e2e_processes = 3   # the default path: the median of 3 processes (each the median of its passes)
             self.cold_builds, self.cached_builds = 2, 3
             self.cvxpy_frames = (4, 20)
             self.slsqp_frames = (2, 4)
@@ -428,20 +430,31 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
     nd = cfg.e2e_default_frames
     default = [[[dict(backend="auto", criterion="activation2", trial=t, full_trial=nd is None, repeats=cfg.e2e_repeats,
                       file=file_of(t, nd or motions[t].n_frames))]] for t in cfg.e2e_trials]
-    for g in default + groups:
+    for gi, g in enumerate(default + groups):
         plan = [item for p in g for item in p]
         pf = tmp / "plan.json"
         pf.write_text(json.dumps(plan))
-        r = run_child(["e2e", "--plan", pf, "--out", tmp] + (["--warmup"] if cfg.e2e_warmup else []))
-        out["processes"].append(dict(backends=sorted({p["backend"] for p in plan}), maxrss_mb=r["maxrss_mb"],
-                                     rss_after_load_mb=r["rss_after_load_mb"], load_model_s=r["load_model_s"],
-                                     process_wall_s=r["process_wall_s"]))
-        for run in r["runs"]:
-            run["process_maxrss_mb"] = r["maxrss_mb"]
+        # the default path: cfg.e2e_processes processes, the median one reported (one process is
+        # at the machine's mercy: the same computation ran at 1,850 and 3,130 frames/s in one run)
+        tries = []
+        for _ in range(cfg.e2e_processes if gi < len(default) else 1):
+            r = run_child(["e2e", "--plan", pf, "--out", tmp] + (["--warmup"] if cfg.e2e_warmup else []))
+            out["processes"].append(dict(backends=sorted({p["backend"] for p in plan}), maxrss_mb=r["maxrss_mb"],
+                                         rss_after_load_mb=r["rss_after_load_mb"], load_model_s=r["load_model_s"],
+                                         process_wall_s=r["process_wall_s"]))
+            for run in r["runs"]:
+                run["process_maxrss_mb"] = r["maxrss_mb"]
+            tries.append(r["runs"])
+        runs = tries[0]
+        if len(tries) > 1:  # one item per plan: the median process by its rate
+            fps = [t[0]["fps"] for t in tries]
+            runs = [dict(sorted((t[0] for t in tries), key=lambda x: x["fps"])[len(tries) // 2], fps_processes=fps)]
+        for run in runs:
             out["runs"].append(run)
             log(f"e2e {run['backend']:11s} {run['criterion']:11s} {run['trial']}: {run['fps']:.0f} frames/s on "
                 f"{run['frames']} frames ({'whole trial' if run['full_trial'] else 'first frames'}); "
-                f"used {run['backends_used']}")
+                f"used {run['backends_used']}" + (f"; processes {[round(x) for x in run['fps_processes']]}"
+                                                   if "fps_processes" in run else ""))
     # the command line, as a user runs it: process start, imports, model load (cached), solve,
     # write; the wall time of the whole process
     import subprocess
