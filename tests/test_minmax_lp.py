@@ -158,3 +158,37 @@ def test_highs_statuses_on_real_frames_are_highs_own(consecutive, monkeypatch):
     monkeypatch.setattr(daqp_.MinmaxLP, "_verified", lambda self, *a: None)
     assert all(s.status == "optimal" for s in solve_many(consecutive, "minmax", "daqp"))
     assert len(seen) == 60 and min(seen) > 0
+
+
+def test_highs_statuses_read_highs_basis_where_a_value_is_off_its_bounds():
+    """A nonbasic value at neither of its finite bounds (as a scaled solve could leave it):
+    the statuses are then HiGHS's own, read from its basis."""
+    import highspy
+
+    S = highspy.HighsBasisStatus
+
+    class Fake:
+        def getBasicVariables(self):
+            return None, np.array([1, -1])          # column 1 and row 0 basic
+
+        def getSolution(self):
+            class Sol:
+                col_value = [0.5 + 1e-12, 0.3]      # column 0: nonbasic, not exactly at 0.5
+                row_value = [1.0, 2.0]
+            return Sol()
+
+        def getBasis(self):
+            class B:
+                col_status = [S.kLower, S.kBasic]
+                row_status = [S.kBasic, S.kUpper]
+            return B()
+
+    lo, hi = np.array([0.5, 0.0]), np.array([1.0, 1.0])
+    rlo, rhi = np.array([-INF, -INF]), np.array([3.0, 2.0])
+    cs, rs = daqp_.highs_statuses(Fake(), lo, hi, rlo, rhi)
+    assert list(cs) == [0, 1] and list(rs) == [1, 2]
+    # exactly at its bound: read from the values, the same statuses
+    Fake.getSolution = lambda self: type("Sol", (), {"col_value": [0.5, 0.3], "row_value": [1.0, 2.0]})()
+    Fake.getBasis = lambda self: (_ for _ in ()).throw(AssertionError("the basis was read"))
+    cs, rs = daqp_.highs_statuses(Fake(), lo, hi, rlo, rhi)
+    assert list(cs) == [0, 1] and list(rs) == [1, 2]
