@@ -84,10 +84,9 @@ class DiagnosisLP:
     def __init__(self):
         import highspy
 
-        from .optim.backends.daqp_ import _quiet_highs, highs_statuses
+        from .optim.backends.daqp_ import _quiet_highs
         self._hs = highspy
         self.h = _quiet_highs(highspy)
-        self._statuses_of = highs_statuses
         self.h.setOptionValue("presolve", "off")   # it would discard the warm basis
         self.basis = None
         self.shape = None
@@ -118,9 +117,11 @@ class DiagnosisLP:
         h.run()
         ms = h.getModelStatus().name
         if ms == "kOptimal":
+            from .optim.backends.daqp_ import highs_statuses
+
             self.basis, self.shape = h.getBasis(), A.shape
             x = np.asarray(h.getSolution().col_value)
-            self._status, self._pat = self._statuses_of(h, lo, hi, rlo, rhi, x), None
+            self._status, self._pat = highs_statuses(h, lo, hi, rlo, rhi, x), None
             return 0, x
         self.basis = self._status = self._pat = None
         return (2 if ms == "kInfeasible" else 4), None

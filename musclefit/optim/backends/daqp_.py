@@ -468,8 +468,9 @@ class MinmaxLP:
         rhi = np.concatenate([hi, f])
         H = self.highs
         H.clearModel()
-        H.passModel(nO + 1, nr + k, val.size, 2, 1, 0.0, self._cost, np.append(clo, -np.inf), np.append(chi, np.inf),
-                    rlo, rhi, self._ptr, self._idx, val, self._int)
+        clo_t, chi_t = np.append(clo, -np.inf), np.append(chi, np.inf)     # (t is free)
+        H.passModel(nO + 1, nr + k, val.size, 2, 1, 0.0, self._cost, clo_t, chi_t, rlo, rhi, self._ptr, self._idx, val,
+                    self._int)
         if basis is not None:
             H.setBasis(basis)
         H.run()
@@ -481,7 +482,7 @@ class MinmaxLP:
         t = float(xv[-1])
         b = H.getBasis()
         self._basis = b
-        self._status = highs_statuses(H, np.append(clo, -np.inf), np.append(chi, np.inf), rlo, rhi, xv)
+        self._status = highs_statuses(H, clo_t, chi_t, rlo, rhi, xv)
         self._pat_key = None
         return st, t, H.modelStatusToString(ms), b
 
