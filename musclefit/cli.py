@@ -419,7 +419,8 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     sc.add_argument("-o", "--output", required=True, help="model file to write (.toml)")
     sc.set_defaults(func=_cmd_scale)
 
-    cp = sub.add_parser("compile", help="compile the model's geometry to machine code (5x faster per frame; cached)")
+    cp = sub.add_parser("compile", help="compile the model's geometry to machine code (about 9x faster a frame on "
+                                        "DAS4; cached)")
     cp.add_argument("--model", default=None, help="model name or file (default: das4_shoulder)")
     cp.add_argument("--elements", default="all", choices=["all", "shoulder"], help="all (default) or shoulder")
     cp.set_defaults(func=_cmd_compile)

@@ -664,3 +664,21 @@ def test_the_geometry_function_is_read_from_the_cache_only_when_asked_for(tmp_pa
     with pytest.warns(UserWarning, match="'geometry' could not be read .*rebuilt"):
         g = f["geometry"]
     assert g is fresh.functions["geometry"] and f["geometry"] is g
+
+
+def test_a_killed_compiler_is_one_clear_error_and_stores_nothing(tmp_path, own_cache, monkeypatch):
+    """A compiler stopped by a signal (killed, out of memory): load_model(compiled=True) says
+    so, with what to do; it is not run again without its flags (which would cache a slower
+    library under the same tag), and no library or temporary is left in the cache."""
+    calls = tmp_path / "calls"
+    cc = tmp_path / "cc"
+    cc.write_text(f'#!/bin/sh\necho "$@" >> {calls}\nkill -9 $$\n')
+    cc.chmod(0o755)
+    monkeypatch.setenv("CC", str(cc))
+    model = write_model(tmp_path / "tiny.toml", TINY)
+    with pytest.raises(mm.ModelFileError) as e:
+        load(model, compiled=True)
+    msg = str(e.value)
+    assert "compiling the geometry of" in msg and "stopped by signal 9" in msg and "musclefit compile" in msg
+    assert len(calls.read_text().splitlines()) == 1
+    assert not entries(own_cache, "*.so") and not [p for p in own_cache.iterdir() if p.name.endswith(".tmpdir")]

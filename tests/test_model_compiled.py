@@ -49,3 +49,36 @@ def test_compiled_geometry_matches_the_interpreted_one(das4_compiled_cache, tmp_
         if x.tensions is not None:
             assert np.allclose(x.tensions, y.tensions, atol=1e-9)
 
+
+
+@pytest.mark.parametrize("returncode, stderr, runs", [
+    (0, "", 1),                                                                      # compiled
+    (1, "gcc: error: unrecognized command-line option '-fno-semantic-interposition'", 2),  # refuses a flag
+    (1, "clang: error: unknown argument: '-fno-math-errno'", 2),
+    (-9, "", 1),                                                                     # killed: not again
+    (1, "geometry.c:12: error: expected ';'", 1),                                    # another error
+])
+def test_the_compiler_is_run_without_the_flags_only_when_it_refuses_them(monkeypatch, tmp_path, returncode,
+                                                                            stderr, runs):
+    """Plain -O2 is the fallback for a compiler without the two -f flags; a compile that
+    failed otherwise (killed, out of memory) is not retried without them, which would store
+    a slower library under the same tag."""
+    import subprocess
+
+    import musclefit.model as mm
+
+    calls = []
+
+    def fake_run(cmd, **kw):
+        calls.append(cmd)
+        first = len(calls) == 1
+        return subprocess.CompletedProcess(cmd, returncode if first else 0, "", stderr if first else "")
+
+    monkeypatch.setattr(subprocess, "run", fake_run)
+    r = mm._run_compiler("cc", tmp_path / "geometry.c", tmp_path / "geometry.so")
+    assert len(calls) == runs
+    assert calls[0][1:1 + len(mm.COMPILE_FLAGS)] == list(mm.COMPILE_FLAGS)
+    if runs == 2:
+        assert r.returncode == 0 and "-fno-semantic-interposition" not in calls[1] and calls[1][1] == "-O2"
+    else:
+        assert r.returncode == returncode

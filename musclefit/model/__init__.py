@@ -296,12 +296,14 @@ def _discard_other_tags(folder, lib: Path) -> None:
 
 def _run_compiler(cc: str, src: Path, out: Path):
     """``cc`` with :data:`COMPILE_FLAGS` on ``src``; a compiler that refuses them (one without
-    the two ``-f`` flags) is run again with plain ``-O2``: the same numbers, slower."""
+    the two ``-f`` flags: its error names one) is run again with plain ``-O2``: the same
+    numbers, slower. A compile that failed otherwise (killed, out of memory) is not run
+    again without them: that would store a slower library under the same tag."""
     import subprocess
 
     r = subprocess.run([cc, *COMPILE_FLAGS, "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
                        text=True)
-    if r.returncode != 0:
+    if r.returncode > 0 and any(f in (r.stderr or "") for f in COMPILE_FLAGS[1:]):
         r = subprocess.run([cc, COMPILE_FLAGS[0], "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
                            text=True)
     return r
@@ -336,7 +338,10 @@ def _compile_geometry(folder, spec, path: Path, lib: Path, key: str, geometry, n
         out = tmp / "geometry.so"
         r = _run_compiler(cc, src, out)
         if r.returncode != 0:
-            raise ModelFileError(f"compiling the geometry of {spec.path} failed: {r.stderr[-2000:]}")
+            how = (f"the compiler was stopped by signal {-r.returncode}" if r.returncode < 0
+                   else f"the compiler exited with {r.returncode}")
+            raise ModelFileError(f"compiling the geometry of {spec.path} failed ({how}; 'musclefit compile' tries "
+                                 f"again): {(r.stderr or '')[-2000:]}")
         data = out.read_bytes()
         fields = {"kind": "geometry", "key": key, "compile_opt": COMPILE_OPT, "model_path": str(path.resolve()),
                   "model_name": spec.name}
