@@ -56,13 +56,13 @@ def test_compiled_geometry_matches_the_interpreted_one(das4_compiled_cache, tmp_
     (1, "gcc: error: unrecognized command-line option '-fno-semantic-interposition'", 2),  # refuses a flag
     (1, "clang: error: unknown argument: '-fno-math-errno'", 2),
     (-9, "", 1),                                                                     # killed: not again
-    (1, "geometry.c:12: error: expected ';'", 1),                                    # another error
+    (-11, "", 1),
 ])
-def test_the_compiler_is_run_without_the_flags_only_when_it_refuses_them(monkeypatch, tmp_path, returncode,
-                                                                            stderr, runs):
-    """Plain -O2 is the fallback for a compiler without the two -f flags; a compile that
-    failed otherwise (killed, out of memory) is not retried without them, which would store
-    a slower library under the same tag."""
+def test_the_compiler_is_run_without_the_flags_only_when_it_exits_with_an_error(monkeypatch, tmp_path, returncode,
+                                                                                stderr, runs):
+    """Plain -O2 is the fallback for a compiler that refuses the two -f flags (it exits with
+    an error); a compile stopped by a signal (killed, out of memory) is not retried without
+    them, which would store a slower library under the same tag."""
     import subprocess
 
     import musclefit.model as mm

@@ -296,14 +296,14 @@ def _discard_other_tags(folder, lib: Path) -> None:
 
 def _run_compiler(cc: str, src: Path, out: Path):
     """``cc`` with :data:`COMPILE_FLAGS` on ``src``; a compiler that refuses them (one without
-    the two ``-f`` flags: its error names one) is run again with plain ``-O2``: the same
-    numbers, slower. A compile that failed otherwise (killed, out of memory) is not run
-    again without them: that would store a slower library under the same tag."""
+    the two ``-f`` flags: it exits with an error) is run again with plain ``-O2``: the same
+    numbers, slower. A compile stopped by a signal (killed, out of memory) is not run again
+    without them: that would store a slower library under the same tag."""
     import subprocess
 
     r = subprocess.run([cc, *COMPILE_FLAGS, "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
                        text=True)
-    if r.returncode > 0 and any(f in (r.stderr or "") for f in COMPILE_FLAGS[1:]):
+    if r.returncode > 0:
         r = subprocess.run([cc, COMPILE_FLAGS[0], "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
                            text=True)
     return r
