@@ -57,6 +57,8 @@ def test_compiled_geometry_matches_the_interpreted_one(das4_compiled_cache, tmp_
     (1, "clang: error: unknown argument: '-fno-math-errno'", 2),
     (-9, "", 1),                                                                     # killed: not again
     (-11, "", 1),
+    (1, "gcc: fatal error: Killed signal terminated program cc1\ncompilation terminated.", 1),  # cc1 killed
+    (1, "clang: error: unable to execute command: Killed", 1),
 ])
 def test_the_compiler_is_run_without_the_flags_only_when_it_exits_with_an_error(monkeypatch, tmp_path, returncode,
                                                                                 stderr, runs):

@@ -294,16 +294,22 @@ def _discard_other_tags(folder, lib: Path) -> None:
             folder.discard(other)
 
 
+#: What gcc and clang say when a signal stopped their compiler proper (cc1, the frontend),
+#: as the out-of-memory killer does: the driver itself then exits with an error.
+_STOPPED = ("signal terminated program", "due to signal", "unable to execute command")
+
+
 def _run_compiler(cc: str, src: Path, out: Path):
     """``cc`` with :data:`COMPILE_FLAGS` on ``src``; a compiler that refuses them (one without
     the two ``-f`` flags: it exits with an error) is run again with plain ``-O2``: the same
-    numbers, slower. A compile stopped by a signal (killed, out of memory) is not run again
-    without them: that would store a slower library under the same tag."""
+    numbers, slower. A compile stopped by a signal (killed, out of memory: the driver, or its
+    compiler proper as :data:`_STOPPED` says) is not run again without them: that would store
+    a slower library under the same tag."""
     import subprocess
 
     r = subprocess.run([cc, *COMPILE_FLAGS, "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
                        text=True)
-    if r.returncode > 0:
+    if r.returncode > 0 and not any(w in (r.stderr or "") for w in _STOPPED):
         r = subprocess.run([cc, COMPILE_FLAGS[0], "-fPIC", "-shared", str(src), "-o", str(out)], capture_output=True,
                            text=True)
     return r
