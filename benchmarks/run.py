@@ -522,17 +522,16 @@ def bench_e2e(cfg: Config, per_frame: dict, tmp: Path) -> dict:
         if proc.returncode != 0:
             break
     solve_s, wall, proc = sorted(runs, key=lambda r: r[0])[len(runs) // 2]
-    m = re.search(r"solve time: ([0-9.]+) s", proc.stdout)
     n = nd or motions[t].n_frames
     c = re.search(r"infeasible: (\d+)", proc.stdout)
     inf = dict(trial=t, frames=n, wall_s=wall, fps=n / wall, exit_status=proc.returncode, compiled_geometry=compiled_weak,
-               solve_s=float(m.group(1)) if m else None, infeasible=int(c.group(1)) if c else None,
+               solve_s=solve_s if math.isfinite(solve_s) else None, infeasible=int(c.group(1)) if c else None,
                solve_s_runs=[r[0] for r in runs], wall_s_runs=[r[1] for r in runs],
                diagnosis_lines=[ln for ln in proc.stdout.splitlines() if "could not carry" in ln or "infeasible"
                                 in ln][:3],
                command=f"musclefit solve {Path(f).name} --model das4_shoulder_barrientos2005 --passive -q "
                        "--accept-unsolved")
-    if m:
+    if inf["solve_s"]:
         inf["solve_fps"] = n / inf["solve_s"]
     if proc.returncode != 0:
         inf["stderr"] = proc.stderr[-1000:]

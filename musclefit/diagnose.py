@@ -120,9 +120,9 @@ class DiagnosisLP:
             from .optim.backends.daqp_ import highs_statuses
 
             self.basis, self.shape = h.getBasis(), A.shape
-            x = np.asarray(h.getSolution().col_value)
-            self._status, self._pat = highs_statuses(h, lo, hi, rlo, rhi, x), None
-            return 0, x
+            sol = h.getSolution()
+            self._status, self._pat = highs_statuses(h, lo, hi, rlo, rhi, sol), None
+            return 0, np.asarray(sol.col_value)
         self.basis = self._status = self._pat = None
         return (2 if ms == "kInfeasible" else 4), None
 

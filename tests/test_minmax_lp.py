@@ -143,8 +143,8 @@ def test_highs_statuses_on_real_frames_are_highs_own(consecutive, monkeypatch):
     real = daqp_.highs_statuses
     seen = []
 
-    def checked(h, lo, hi, rlo, rhi, col_value=None):
-        cs, rs = real(h, lo, hi, rlo, rhi, col_value)
+    def checked(h, lo, hi, rlo, rhi, sol=None):
+        cs, rs = real(h, lo, hi, rlo, rhi, sol)
         b = h.getBasis()
         hc = np.array([int(s) for s in b.col_status])
         hr = np.array([int(s) for s in b.row_status])

@@ -378,7 +378,7 @@ def _quiet_highs(highspy):
     return h
 
 
-def highs_statuses(h, lo, hi, rlo, rhi, col_value=None):
+def highs_statuses(h, lo, hi, rlo, rhi, sol=None):
     """The column and row statuses (``HighsBasisStatus`` values, int8 arrays) of HiGHS's
     optimal basis, read from its basic variables and its solution: reading
     ``getBasis().col_status`` converts every entry to a Python enum, 3 to 6 times the cost.
@@ -387,11 +387,12 @@ def highs_statuses(h, lo, hi, rlo, rhi, col_value=None):
     are equal (a fixed column, an equality row) is named here at its lower (column) or
     upper (row) bound, where HiGHS may name either: it sits at both, so what the statuses
     say about the vertex is the same. Where a nonbasic value is at neither of its finite
-    bounds the statuses are read from HiGHS's basis itself."""
+    bounds the statuses are read from HiGHS's basis itself. ``sol``: the caller's
+    ``h.getSolution()``, if it has it."""
     _, bv = h.getBasicVariables()
     bv = np.asarray(bv)
-    sol = h.getSolution()
-    xv = np.asarray(sol.col_value if col_value is None else col_value, dtype=float)
+    sol = h.getSolution() if sol is None else sol
+    xv = np.asarray(sol.col_value, dtype=float)
     rv = np.asarray(sol.row_value, dtype=float)
     cs = np.where(xv == lo, _B_LOWER, np.where(xv == hi, _B_UPPER, _B_ZERO)).astype(np.int8)
     rs = np.where(rv == rhi, _B_UPPER, np.where(rv == rlo, _B_LOWER, _B_ZERO)).astype(np.int8)
@@ -478,11 +479,11 @@ class MinmaxLP:
         st = HIGHS_STATUS.get(ms.name, "failed")
         if st != "optimal":
             return st, None, H.modelStatusToString(ms), None
-        xv = np.asarray(H.getSolution().col_value)
-        t = float(xv[-1])
+        sol = H.getSolution()
+        t = float(sol.col_value[-1])
         b = H.getBasis()
         self._basis = b
-        self._status = highs_statuses(H, clo_t, chi_t, rlo, rhi, xv)
+        self._status = highs_statuses(H, clo_t, chi_t, rlo, rhi, sol)
         self._pat_key = None
         return st, t, H.modelStatusToString(ms), b
 
