@@ -209,6 +209,8 @@ def check_output(path, inputs=(), force: bool = False) -> Path:
         ``force``), or a path (or its sidecar) that is one of ``inputs``.
     """
     path = Path(path)
+    if path.is_dir():  # (before the format: a folder has no suffix, or one that looks like a format)
+        raise MusclefitError(f"{path}: is a folder; -o names the results file, e.g. {path / 'results.csv'}")
     if path.suffix.lower() not in FORMATS:
         raise MusclefitError(f"{path}: unknown results format {path.suffix!r}; use .csv, .parquet or .sto")
     d = path.parent if str(path.parent) else Path(".")
@@ -216,8 +218,6 @@ def check_output(path, inputs=(), force: bool = False) -> Path:
         raise MusclefitError(f"{path}: the folder {d} does not exist; create it or choose another -o")
     if not os.access(d, os.W_OK):
         raise MusclefitError(f"{path}: the folder {d} is not writable; choose another -o")
-    if path.is_dir():
-        raise MusclefitError(f"{path}: is a folder; give a file name")
     targets = [path] + ([sidecar_path(path)] if path.suffix.lower() != ".parquet" else [])
     for t in targets:
         for i in inputs:

@@ -154,6 +154,16 @@ def test_a_folder_as_the_model_or_the_motion(tmp_path, short):
     assert r.returncode == 2 and "is a folder" in r.stderr
 
 
+@pytest.mark.parametrize("name", ["out", "out.csv"])
+def test_a_folder_as_the_results_file_is_named_so(tmp_path, short, name):
+    """-o a folder, with no suffix or one of a format: said to be a folder (not an unknown format)."""
+    d = tmp_path / name
+    d.mkdir()
+    r = run("solve", short, "-o", d, "-q")
+    assert r.returncode == 2 and f"{d}: is a folder; -o names the results file" in r.stderr
+    assert "Traceback" not in r.stderr and list(d.iterdir()) == []
+
+
 def test_epoch_time_is_uniform_for_dynamic_mode(tmp_path, model):
     import musclefit
 
