@@ -238,13 +238,36 @@ def check_output(path, inputs=(), force: bool = False) -> Path:
     return path
 
 
+_POW10_MIN = -330
+with np.errstate(over="ignore", under="ignore"):  # 1e-330 is 0 and 1e309 inf: never used
+    _POW10 = np.power(10.0, np.arange(_POW10_MIN, -_POW10_MIN + 1, dtype=float))
+
+
 def round_significant(a: np.ndarray, digits: int) -> np.ndarray:
-    """``a`` rounded to ``digits`` significant digits (NaN, inf and 0 unchanged)."""
+    """``a`` rounded to ``digits`` significant digits (NaN, inf and 0 unchanged).
+
+    ``round(a * f) / f`` with ``f = 10**(digits - 1 - floor(log10|a|))`` taken from a table
+    of the same powers (``np.power``, twice as fast as computing them); where ``f`` is not
+    a finite double (``|a|`` below about ``1e-303``) the number is rounded through its
+    decimal text instead (it had come out NaN, an empty cell)."""
     a = np.asarray(a, dtype=float)
+    shape, a = a.shape, a.reshape(-1)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        mag = np.floor(np.log10(np.abs(a)))
-        f = np.where(np.isfinite(mag), 10.0 ** (digits - 1 - mag), 1.0)
-        return np.where(np.isfinite(a) & (a != 0), np.round(a * f) / f, a)
+        k = np.log10(np.abs(a))
+        np.floor(k, out=k)
+        np.subtract(digits - 1, k, out=k)
+        ok = np.isfinite(a) & (a != 0)
+        i = np.where(ok, np.minimum(k, -_POW10_MIN), 0.0).astype(np.intp)  # (beyond the table: inf)
+        i -= _POW10_MIN
+        f = _POW10[i]
+        r = a * f
+        np.round(r, out=r)
+        r /= f
+        out = np.where(ok, r, a)
+    tiny = ok & ~np.isfinite(f)
+    if tiny.any():
+        out[tiny] = [float(f"{x:.{digits}g}") for x in a[tiny]]
+    return out.reshape(shape)
 
 
 def _sha256(path: Path) -> str:

@@ -131,6 +131,48 @@ def test_time_keeps_every_digit(tmp_path, unsolved_results):
         assert np.all(np.diff(back.table["time"].to_numpy()) > 0)
 
 
+def _rounded_by_the_formula(a, digits):
+    """``round(a * f) / f``, ``f = 10**(digits - 1 - floor(log10|a|))``: what the files hold."""
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        f = 10.0 ** (digits - 1 - np.floor(np.log10(np.abs(a))))
+        return np.where(np.isfinite(a) & (a != 0), np.round(a * f) / f, a)
+
+
+@pytest.mark.parametrize("digits", [1, 3, 6, 9, 15])
+def test_numbers_are_rounded_to_their_significant_digits(digits):
+    from musclefit.results import round_significant
+
+    rng = np.random.default_rng(digits)
+    a = rng.normal(size=20000) * 10.0 ** rng.integers(-290, 300, 20000)  # (below: the next test)
+    a[:6] = [0.0, -0.0, np.inf, -np.inf, np.nan, 123.456789012345]
+    r = round_significant(a.reshape(100, 200), digits)
+    assert r.shape == (100, 200)
+    # bit for bit the formula (the power of ten from a table, not computed again)
+    assert np.array_equal(r.ravel(), _rounded_by_the_formula(a, digits), equal_nan=True)
+    assert np.array_equal(r.ravel()[:5], a[:5], equal_nan=True) and np.signbit(r.ravel()[1])
+    # and what decimal rounding gives, to a unit in the last digit
+    x = a[6:]
+    exact = np.array([float(f"{v:.{digits - 1}e}") for v in x])
+    assert np.all(np.abs(r.ravel()[6:] - exact) <= np.abs(exact) * 10.0 ** (1 - digits) * (1 + 1e-12))
+    assert round_significant(np.float64(2.0 / 3.0), digits) == _rounded_by_the_formula(np.float64(2.0 / 3.0), digits)
+
+
+def test_numbers_below_1e303_are_rounded_not_lost(tmp_path, unsolved_results):
+    """``10**(digits - 1 - log10|a|)`` is not a finite double below about 1e-303: such a
+    number came out NaN, an empty cell, as if the frame had no value there."""
+    from musclefit.results import round_significant
+
+    tiny = np.array([1e-303, -2.123456789e-306, 1e-310, 5e-324, 7.654321e-320])
+    r = round_significant(tiny, 6)
+    assert np.all(np.isfinite(r)) and np.array_equal(r, [float(f"{v:.5e}") for v in tiny])
+    t = unsolved_results.table.copy()
+    ok = np.flatnonzero(t["status"] == "optimal")[0]
+    col = [c for c in t.columns if c.startswith("force.")][0]
+    t.loc[ok, col] = -2.123456789e-306
+    back = read_results(write_results(Results(t, unsolved_results.metadata), tmp_path / "tiny.csv")).table
+    assert back.loc[ok, col] == -2.12346e-306
+
+
 # --------------------------------------------------------------------------- .sto
 def test_sto_holds_the_solved_frames_and_records_the_rest(tmp_path, unsolved_results):
     out = write_results(unsolved_results, tmp_path / "r.sto")
