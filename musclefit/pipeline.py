@@ -114,6 +114,7 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
     diagnosis (:func:`musclefit.diagnose.diagnose`).
     """
     from .optim import ProblemBatch, solve_many
+    from .optim.solve import frozen_record
 
     if weights is not None:
         unknown = [k for k in weights if k not in model.element_names]
@@ -134,6 +135,7 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
     # a reaction switched off in this run (the conoid without --passive) is reported as NaN
     off = {r.name: np.nan for r in lay.topology.reactions if r.name not in lay.blocks}
     unsolved.update(off)
+    blocks = [(r.name, lay.blocks[r.name]) for r in lay.reactions]
     chunk = CHUNK if chunk is None else int(chunk)
     lp = None                       # the diagnosis LP, warm-started from one infeasible frame to the next
     for c0 in range(0, frames.n, chunk):
@@ -169,20 +171,23 @@ def iter_solve(model, frames: Frames, criterion: str = "activation2", backend: s
             if s.x is not None:
                 prev = s
                 x = s.x
-                r = FrameResult(status=s.status, objective=s.objective, tensions=x[:k], activations=s.activations,
-                                reactions={**off, **{r.name: x[lay.blocks[r.name]] for r in lay.reactions},
-                                           "gh_glenoid": ghg[j]},
-                                gh_magnitude=float(ghm[j]), gh_stability=float(stab[j]),
-                                residual_force=float(rf_all[j]), residual_moment=float(rm_all[j]),
-                                backend=s.backend, note=note, build_time=s.build_time, solve_time=s.solve_time,
-                                gap=s.gap, reserves=s.reserves, diagnosis=diag,
-                                passive_forces=asm.passive[j] if passive else None)
+                reactions = dict(off)
+                for name, sl in blocks:
+                    reactions[name] = x[sl]
+                reactions["gh_glenoid"] = ghg[j]
+                r = frozen_record(FrameResult, dict(
+                    status=s.status, objective=s.objective, tensions=x[:k], activations=s.activations,
+                    reactions=reactions, gh_magnitude=float(ghm[j]), gh_stability=float(stab[j]),
+                    residual_force=float(rf_all[j]), residual_moment=float(rm_all[j]), backend=s.backend, note=note,
+                    build_time=s.build_time, solve_time=s.solve_time, gap=s.gap, reserves=s.reserves,
+                    diagnosis=diag, passive_forces=asm.passive[j] if passive else None))
             else:
-                r = FrameResult(status=s.status, objective=math.nan, tensions=None, activations=None,
-                                reactions={**unsolved, "gh_glenoid": nan3},
-                                gh_magnitude=math.nan, gh_stability=math.nan, residual_force=math.nan,
-                                residual_moment=math.nan, backend=s.backend, note=note, build_time=s.build_time,
-                                solve_time=s.solve_time, gap=s.gap, diagnosis=diag)
+                r = frozen_record(FrameResult, dict(
+                    status=s.status, objective=math.nan, tensions=None, activations=None,
+                    reactions={**unsolved, "gh_glenoid": nan3}, gh_magnitude=math.nan, gh_stability=math.nan,
+                    residual_force=math.nan, residual_moment=math.nan, backend=s.backend, note=note,
+                    build_time=s.build_time, solve_time=s.solve_time, gap=s.gap, reserves=None, diagnosis=diag,
+                    passive_forces=None))
             yield c0 + j, r
 
 
@@ -337,8 +342,9 @@ class RowBuilder:
         for block in ("reaction", "st", "conoid"):
             names = self.blocks[block]
             if names and block in B:
-                v[:, B[block]] = np.array([np.concatenate([x[r] for r in names]) for x in rx], dtype=float
-                                          ).reshape(n, sch.width(block))
+                # one array per reaction (its column of the frames), not one concatenation per frame
+                v[:, B[block]] = np.concatenate([np.array([x[r] for x in rx], dtype=float).reshape(n, -1)
+                                                 for r in names], axis=1)
         v[:, B["gh.glenoid"]] = np.array([x["gh_glenoid"] for x in rx], dtype=float).reshape(n, 3)
         v[:, B["gh.magnitude"]] = np.array([r.gh_magnitude for r in rs], dtype=float).reshape(n, 1)
         v[:, B["gh.stability"]] = np.array([r.gh_stability for r in rs], dtype=float).reshape(n, 1)

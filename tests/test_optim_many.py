@@ -92,6 +92,34 @@ def test_solve_many_daqp_equals_per_frame_solve(model, abd, criterion):
     assert sols[0].build_time > 0 and all(s.build_time == 0 for s in sols[1:] if s.extras.get("batched"))
 
 
+def test_the_batched_records_are_what_their_dataclasses_make(model, abd):
+    """The batched path's ``Solution`` and the pipeline's ``FrameResult`` are made without
+    their frozen ``__init__`` (:func:`musclefit.optim.solve.frozen_record`): each has
+    exactly its class's fields, equals what ``__init__`` makes of them, and stays frozen."""
+    import dataclasses
+
+    from musclefit.optim.solve import Solution
+    from musclefit.pipeline import FrameResult, iter_solve
+
+    fr, asm = abd
+    sols = [s for s in solve_many(ProblemBatch.from_assembled(asm, model.pcsa * 1e-4), "activation2", "daqp")
+            if s.extras.get("batched")]
+    results = [r for _, r in iter_solve(model, fr)]
+    assert sols and len(results) == fr.n
+    heavy = statics.frames_from_coordinates(model, np.tile(model.reference_coordinates(), (2, 1)),
+                                            hand_load=[0.0, 30.0])   # the second frame infeasible
+    results += [r for _, r in iter_solve(model, heavy)]
+    assert [r.status for r in results[-2:]] == ["optimal", "infeasible"] and results[-1].tensions is None
+    for obj, cls in [*((s, Solution) for s in sols), *((r, FrameResult) for r in results)]:
+        assert type(obj) is cls
+        assert list(vars(obj)) == [f.name for f in dataclasses.fields(cls)]
+        made = cls(**vars(obj))
+        assert repr(made) == repr(obj)
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            obj.status = "changed"
+        assert dataclasses.replace(obj, status="x").status == "x" and obj.status != "x"
+
+
 def test_solve_many_equals_the_deprecated_solve_batch(model, abd):
     """The old entry point goes through the same backend call: bit-identical answers."""
     from musclefit.optim.batch import solve_batch

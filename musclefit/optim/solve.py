@@ -45,6 +45,16 @@ __all__ = ["Solution", "Solver", "make_solver", "solve", "solve_many", "TOL"]
 _STATUSES = ("optimal", "optimal_with_reserves", "infeasible", "failed")
 
 
+def frozen_record(cls, values: dict):
+    """The instance of the frozen dataclass ``cls`` whose fields are ``values`` (every field,
+    no more): what ``cls(**values)`` makes, without its ``__init__``'s ``object.__setattr__``
+    of each field in turn (5 us a call, two calls a frame of a motion: its ``Solution`` and
+    its ``FrameResult``). For classes without ``__post_init__``."""
+    obj = object.__new__(cls)
+    object.__setattr__(obj, "__dict__", values)
+    return obj
+
+
 @dataclass(frozen=True, eq=False)
 class Solution:
     """Result of one frame.
@@ -480,11 +490,12 @@ def _iter_many(batch, crit, name, mod, reserves, fallback, options, warm, check)
                           batched=True)
             if j == 0:
                 extras["batch_setup_time"] = bt.setup_time
-            sol = Solution(status="optimal", x=x, objective=float(bt.objective[j]), activations=bt.activations[j],
-                           eq_residual=float(v.eq[j]), bound_violation=float(v.bound[j]),
-                           cone_violation=float(v.cone[j]), ineq_violation=float(v.ineq[j]), backend=name,
-                           criterion=crit.name, fallback_note="", build_time=bt.setup_time if j == 0 else 0.0,
-                           solve_time=float(raw.solve_time[j]), iterations=int(raw.iterations[j]), extras=extras)
+            sol = frozen_record(Solution, dict(
+                status="optimal", x=x, objective=float(bt.objective[j]), activations=bt.activations[j],
+                eq_residual=float(v.eq[j]), bound_violation=float(v.bound[j]), cone_violation=float(v.cone[j]),
+                ineq_violation=float(v.ineq[j]), backend=name, criterion=crit.name, fallback_note="",
+                build_time=bt.setup_time if j == 0 else 0.0, solve_time=float(raw.solve_time[j]),
+                iterations=int(raw.iterations[j]), reserves=None, gap=None, extras=extras))
         else:
             p = batch.problem(j)   # (checked with the batch: ProblemBatch.check covers each frame)
             if solver is None:
