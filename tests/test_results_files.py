@@ -157,7 +157,7 @@ def test_numbers_are_rounded_to_their_significant_digits(digits):
     assert round_significant(np.float64(2.0 / 3.0), digits) == _rounded_by_the_formula(np.float64(2.0 / 3.0), digits)
 
 
-def test_numbers_below_1e303_are_rounded_not_lost(tmp_path, unsolved_results):
+def test_numbers_below_about_1e_minus_303_are_rounded_not_lost(tmp_path, unsolved_results):
     """``10**(digits - 1 - log10|a|)`` is not a finite double below about 1e-303: such a
     number came out NaN, an empty cell, as if the frame had no value there."""
     from musclefit.results import round_significant
