@@ -80,7 +80,7 @@ def child_build(steps: int, out: Path, compiled: bool) -> dict:
 
     _set_steps(steps)
     t0 = time.perf_counter()
-    model = musclefit.load_model(compiled=True) if compiled else musclefit.load_model(compiled=False)
+    model = musclefit.load_model(compiled=compiled)
     build_s = time.perf_counter() - t0
     ell = _serratus(model)
     q = _postures(model)
