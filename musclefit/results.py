@@ -247,7 +247,7 @@ def round_significant(a: np.ndarray, digits: int) -> np.ndarray:
     """``a`` rounded to ``digits`` significant digits (NaN, inf and 0 unchanged).
 
     ``round(a * f) / f`` with ``f = 10**(digits - 1 - floor(log10|a|))`` taken from a table
-    of the same powers (``np.power``, twice as fast as computing them); where ``f`` is not
+    of the same powers (``np.power``; 1.7x faster than computing them); where ``f`` is not
     a finite double (``|a|`` below about ``1e-303``) the number is rounded through its
     decimal text instead (it had come out NaN, an empty cell)."""
     a = np.asarray(a, dtype=float)
